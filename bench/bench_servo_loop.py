@@ -1,6 +1,7 @@
 """Closed-loop benchmark: cartesian_stiffness_servo + torque_arm_sim, two processes over dds, 1 kHz.
 
-    PYTHONPATH=. /work/venv/bin/python bench/bench_servo_loop.py [--seconds 10] [--algorithm jacobian_transpose]
+    PYTHONPATH=. /work/venv/bin/python bench/bench_servo_loop.py [--seconds 8] [--rounds 2]
+        [--modes normal,rt] [--algorithm jacobian_transpose] [--plot out/bench_servo_loop_latency.png]
 
 The sim (physics and joint states at 1 kHz, wall-clock timer) stamps each joint state with its
 publication time; the servo (trigger joint_state) answers each with an effort command whose
@@ -9,10 +10,17 @@ state's stamp (same machine clock). A missed cycle = no command computed from a 
 (or from a newer one) reached the sim within 1 ms (one period) of that state's stamp: the
 servo + two DDS hops missed the deadline. Also printed: stale steps = the sim published its
 next state before the previous one was answered (the old definition; it also counts the sim's
-own timer jitter: a tick that runs late is followed by an early one on the 1 ms grid, leaving
-the servo ~0.1 ms), and the sim's late ticks. Goals (issue 6): p99 latency < 1 ms, missed
-cycles < 0.1 %.
-Random ROS_DOMAIN_ID; the first second after the first command is warm-up and not counted.
+own timer jitter), and the sim's late ticks (> 0.5 ms late: the machine's wake-up tail).
+
+Side by side in one run: the same loop with ``bench/loop_echo_node.py`` in place of the servo
+(answers at once with a constant command: the floor of this machine, the two DDS hops and the
+Python message handling), each under normal scheduling and under ``rt`` = what a real-time
+deployment of a 1 kHz loop sets (SCHED_FIFO 20 and a /dev/cpu_dma_latency 0 request, through
+the nodes' VSA_CUBEBOT_RT_PRIORITY / VSA_CUBEBOT_CPU_DMA_LATENCY_US; needs root or CAP_SYS_NICE,
+else the table says NOT APPLIED). Runs are interleaved (echo, servo, echo, servo, ...) so both
+see the same machine; counts are summed over the rounds. Goals (issue 6): p99 latency < 1 ms,
+missed cycles < 0.1 %. Random ROS_DOMAIN_ID per run; the first second after the first command
+is warm-up and not counted. Plot: complementary CDF of the latency per configuration.
 """
 
 import argparse
@@ -32,105 +40,173 @@ GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seconds', type=float, default=10.0, help='measured duration (s)')
-    parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
-    parser.add_argument('--fifo', type=int, default=0, metavar='PRIO',
-                        help='run both nodes with SCHED_FIFO priority PRIO (1..99; needs the right; '
-                             'what a ros2_control real-time thread uses); default 0: normal scheduling')
-    args = parser.parse_args()
+PARTNERS = {
+    'echo': [str(REPO / 'bench' / 'loop_echo_node.py'), '--transport', 'dds'],
+    'servo': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo', '--transport', 'dds'],
+}
+#: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
+RT_ENV = {'VSA_CUBEBOT_RT_PRIORITY': '20', 'VSA_CUBEBOT_CPU_DMA_LATENCY_US': '0'}
+
+
+def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -> dict:
+    """One closed loop (torque_arm_sim + ``partner``) over dds; the counters of the sim's latency file."""
     env = dict(os.environ)
+    for key in RT_ENV:
+        env.pop(key, None)
+    if mode == 'rt':
+        env.update(RT_ENV)
     env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
     env.pop('CYCLONEDDS_URI', None)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
-    out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_')
-    lat_file = os.path.join(out_dir, 'latency.npz')
-    base = [sys.executable, '-m']
-    preexec = None
-    if args.fifo:
-        prio = args.fifo
-
-        def preexec():
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-    sim = subprocess.Popen(base + ['vsa_cubebot_control.nodes.torque_arm_sim', '--transport', 'dds', '--ros-args',
-                                   '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec)
-    servo = subprocess.Popen(base + ['vsa_cubebot_control.nodes.cartesian_stiffness_servo', '--transport', 'dds',
-                                     '--ros-args', '-p', f'algorithm:={args.algorithm}'],
-                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=preexec)
-    print(f'domain {env["ROS_DOMAIN_ID"]}: started torque_arm_sim (pid {sim.pid}) and cartesian_stiffness_servo '
-          f'(pid {servo.pid}), algorithm {args.algorithm}, scheduling '
-          f'{"SCHED_FIFO " + str(args.fifo) if args.fifo else "normal"}; start-up + 1 s warm-up + {args.seconds:.0f} s measured',
-          flush=True)
+    lat_file = os.path.join(tempfile.mkdtemp(prefix='bench_servo_loop_'), 'latency.npz')
+    sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', 'dds',
+                            '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
+                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = PARTNERS[partner] + (['--ros-args', '-p', f'algorithm:={args.algorithm}'] if partner == 'servo' else [])
+    other = subprocess.Popen([sys.executable] + cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    print(f'{progress} {mode:6s} {partner:5s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
+          f'{args.seconds:.0f} s ...', end='', flush=True)
     start = time.monotonic()
-    total = args.seconds + 1.0 + 4.0          # process start (imports, discovery) ~3-4 s
-    while time.monotonic() - start < total:
-        time.sleep(1.0)
-        print(f'  {time.monotonic() - start:4.0f} s', flush=True)
-        if sim.poll() is not None or servo.poll() is not None:
+    while time.monotonic() - start < args.seconds + 1.0 + 4.0:     # process start (imports, discovery) ~3-4 s
+        time.sleep(0.5)
+        if sim.poll() is not None or other.poll() is not None:
             break
-    errors = []
+    errors, notes = [], set()
     # the sim (which does the bookkeeping) stops first: stopping the servo first left the sim counting
     # ~100-250 unanswered states during the servo's shutdown, 1-2 % of a 10 s run
-    for name, proc in (('sim', sim), ('servo', servo)):
+    for name, proc in (('sim', sim), (partner, other)):
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
         try:
-            _out, err = proc.communicate(timeout=20)
+            out, err = proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-            _out, err = proc.communicate()
+            out, err = proc.communicate()
         if proc.returncode != 0:
             errors.append(f'{name} exited with {proc.returncode}: {err[-2000:]}')
-        warnings = [line for line in (_out + err).splitlines() if 'WARN' in line]
-        if warnings:
-            print(f'{name} logged {len(warnings)} warning(s), last: {warnings[-1][:160]}')
+        notes.update(line.split(']: ', 1)[-1] for line in (out + err).splitlines()
+                     if 'not applied' in line or 'not requested' in line)
     if errors or not os.path.exists(lat_file):
-        print('\n'.join(errors) or 'no latency file written', file=sys.stderr)
-        return 1
-    raw = np.load(lat_file)
-    missed, checked, overruns = (int(raw[k]) for k in ('missed', 'checked', 'overruns'))
-    stale, stale_checked, late, ticks = (int(raw[k]) for k in ('stale_steps', 'stale_checked', 'late_ticks', 'ticks'))
-    lat_ms = raw['latency_ns'] * 1e-6
+        raise SystemExit('\n'.join(errors) or 'no latency file written')
+    raw = dict(np.load(lat_file))
+    missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
+    print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
+    raw['notes'] = notes
+    return raw
+
+
+def pooled(runs: list) -> dict:
+    """Figures of several runs of one configuration: counts summed, latency samples pooled."""
+    total = lambda key: sum(int(r[key]) for r in runs)   # noqa: E731
+    checked = total('checked')
+    lat_ms = np.concatenate([r['latency_ns'] for r in runs]) * 1e-6
     if lat_ms.size == 0 or checked == 0:
-        print('no commands were measured', file=sys.stderr)
-        return 1
+        raise SystemExit('no commands were measured')
     p50, p99, pmax = np.percentile(lat_ms, [50, 99, 100])
-    missed_pct = 100.0 * missed / checked
+    sizes = []
+    for r in runs:
+        stamps = np.sort(r['missed_stamps_ns'])
+        if stamps.size:   # misses within 1.5 periods of each other belong to one stall (d ms ~ d misses)
+            starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
+            sizes.extend(np.diff(np.append(starts, stamps.size)).tolist())
+    sizes.sort(reverse=True)
+    per_run = ' '.join(f'{100.0 * int(r["missed"]) / max(int(r["checked"]), 1):.2f}' for r in runs)
+    return {'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
+            'missed': 100.0 * total('missed') / checked, 'per_run': per_run,
+            'late_answers': 100.0 * np.count_nonzero(lat_ms > 1.0) / checked,
+            'never': 100.0 * max(checked - lat_ms.size, 0) / checked,
+            'stale': 100.0 * total('stale_steps') / max(total('stale_checked'), 1),
+            'late_ticks': 100.0 * total('late_ticks') / max(total('ticks'), 1), 'overruns': total('overruns'),
+            'stalls': len(sizes), 'longest': ' '.join(str(v) for v in sizes[:4]), 'lat_ms': lat_ms}
+
+
+def plot(results: dict, path: Path, algorithm: str) -> None:
+    """Complementary CDF of the command latency per configuration, with the 1 ms deadline."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for (mode, partner), fig_ in results.items():
+        lat = np.sort(fig_['lat_ms'])
+        ccdf = 1.0 - np.arange(lat.size) / lat.size
+        ax.step(lat, ccdf, where='post', label=f'{partner} ({"SCHED_FIFO 20 + cpu_dma_latency 0" if mode == "rt" else "normal"})'
+                f': {fig_["missed"]:.3f} % missed', linestyle='-' if partner == 'servo' else '--')
+    ax.axvline(1.0, color='k', linewidth=0.8)
+    ax.axhline(GOAL_MISSED_PERCENT / 100.0, color='r', linewidth=0.8, linestyle=':')
+    ax.text(1.05, 2e-1, '1 ms deadline', fontsize=8)
+    ax.text(0.06, GOAL_MISSED_PERCENT / 100.0 * 1.3, '0.1 % goal', fontsize=8, color='r')
+    ax.set_xscale('log')
+    ax.set_yscale('log')
+    ax.set_xlim(0.05, 30)
+    ax.set_ylim(1e-5, 1.5)
+    ax.set_xlabel('command latency: command arrival at the sim - joint-state stamp (ms)')
+    ax.set_ylabel('fraction of commands later than x')
+    ax.set_title(f'servo ({algorithm}) vs zero-compute echo, K-1607 sim, dds, 1 kHz', fontsize=10)
+    ax.legend(fontsize=8, loc='lower left')
+    ax.grid(True, which='both', alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix('.part.png')
+    fig.savefig(tmp, dpi=120, bbox_inches='tight')
+    os.replace(tmp, path)
+    plt.close(fig)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=8.0, help='measured duration of each loop run (s)')
+    parser.add_argument('--rounds', type=int, default=2, help='runs per configuration, interleaved (>= 1)')
+    parser.add_argument('--modes', default='normal,rt', help="comma list of 'normal' (default scheduling) and "
+                        "'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0; needs root or CAP_SYS_NICE)")
+    parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
+    parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
+                        help='latency CCDF plot (PNG)')
+    args = parser.parse_args()
+    modes = [m.strip() for m in args.modes.split(',') if m.strip()]
+    if not modes or any(m not in ('normal', 'rt') for m in modes) or args.rounds < 1 or not args.seconds > 0:
+        parser.error("--modes takes 'normal' and/or 'rt'; --rounds >= 1; --seconds > 0")
+    order = [(mode, partner) for _ in range(args.rounds) for mode in modes for partner in ('echo', 'servo')]
+    runs: dict = {}
+    notes: set = set()
+    for i, key in enumerate(order):
+        raw = run_loop(key[1], key[0], args, f'[{i + 1}/{len(order)}]')
+        notes |= raw.pop('notes')
+        runs.setdefault(key, []).append(raw)
+    results = {key: pooled(r) for key, r in runs.items()}
     print()
-    print('closed loop servo + torque_arm_sim over dds, 1 kHz, K-1607, '
-          f'{args.algorithm}, {"SCHED_FIFO " + str(args.fifo) if args.fifo else "normal scheduling"}; '
-          f'{lat_ms.size} commands over {checked} sim cycles')
-    print(f'{"figure":34s} {"measured":>12s} {"goal":>10s} {"ratio":>8s}')
-    print(f'{"command latency p50 (ms)":34s} {p50:12.3f} {"":>10s} {"":>8s}')
-    print(f'{"command latency p99 (ms)":34s} {p99:12.3f} {"< " + str(GOAL_P99_MS):>10s} {p99 / GOAL_P99_MS:8.2f}')
-    print(f'{"command latency max (ms)":34s} {pmax:12.3f} {"":>10s} {"":>8s}')
-    print(f'{"missed cycles (%)":34s} {missed_pct:12.3f} {"< " + str(GOAL_MISSED_PERCENT):>10s} '
-          f'{missed_pct / GOAL_MISSED_PERCENT:8.2f}')
-    print(f'{"commands / sim cycles":34s} {lat_ms.size / checked:12.3f} {"":>10s} {"":>8s}')
-    late_answers = 100.0 * np.count_nonzero(lat_ms > 1.0) / checked
-    print(f'{"  answers later than 1 ms (%)":34s} {late_answers:12.3f} {"":>10s} {"":>8s}')
-    print(f'{"  states never answered (%)":34s} {100.0 * max(checked - lat_ms.size, 0) / checked:12.3f} '
-          f'{"":>10s} {"":>8s}')
-    if stale_checked:
-        print(f'{"stale steps, old definition (%)":34s} {100.0 * stale / stale_checked:12.3f} {"":>10s} {"":>8s}')
-    stamps = np.sort(raw['missed_stamps_ns']) if 'missed_stamps_ns' in raw.files else np.zeros(0, np.int64)
-    if stamps.size:
-        # misses within 1.5 periods of each other belong to one stall; a stall of d ms costs ~d misses
-        starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
-        sizes = np.diff(np.append(starts, stamps.size))
-        big = np.sort(sizes)[::-1]
-        first = int(raw['first_counted_ns']) if 'first_counted_ns' in raw.files else int(stamps[0])
-        at = ', '.join(f'{(stamps[starts[i]] - first) * 1e-9:.1f}' for i in np.argsort(sizes)[::-1][:3])
-        print(f'{"  missed cycles in stalls (count)":34s} {starts.size:12d} {"":>10s} {"":>8s}')
-        print(f'{"  misses in the 5 longest stalls":34s} {int(big[:5].sum()):12d} {"":>10s} {"":>8s}'
-              f'  (longest: {", ".join(str(int(v)) for v in big[:5])}; the 3 longest at {at} s)')
-    if ticks:
-        print(f'{"sim ticks > 1.5 ms after the last (%)":34s} {100.0 * late / ticks:12.3f} {"":>10s} {"":>8s}')
-    print(f'{"sim timer overruns (> 20 steps)":34s} {overruns:12d} {"":>10s} {"":>8s}')
-    print(f'(ratio = measured / goal; < 1 meets the goal. Load average now: {os.getloadavg()[0]:.2f} on '
-          f'{os.cpu_count()} cores, shared)')
+    print(f'closed loop + torque_arm_sim over dds, 1 kHz, K-1607; servo = cartesian_stiffness_servo '
+          f'({args.algorithm}), echo = bench/loop_echo_node.py (answers at once, no control law: the floor of '
+          f'this machine + 2 DDS hops + Python message handling); {args.rounds} interleaved runs x '
+          f'{args.seconds:.0f} s per column')
+    if notes:
+        print('NOT APPLIED: ' + '; '.join(sorted(notes)))
+    rows = [('command latency p50 (ms)', 'p50', None, '{:.3f}'), ('command latency p99 (ms)', 'p99', GOAL_P99_MS, '{:.3f}'),
+            ('command latency max (ms)', 'max', None, '{:.2f}'),
+            ('missed cycles (%)', 'missed', GOAL_MISSED_PERCENT, '{:.3f}'),
+            ('  per run (%)', 'per_run', None, '{}'),
+            ('  answers later than 1 ms (%)', 'late_answers', None, '{:.3f}'),
+            ('  states never answered (%)', 'never', None, '{:.3f}'),
+            ('  stalls (misses < 1.5 ms apart)', 'stalls', None, '{}'),
+            ('  misses in the longest stalls', 'longest', None, '{}'),
+            ('stale steps, old definition (%)', 'stale', None, '{:.3f}'),
+            ('sim ticks > 0.5 ms late (%)', 'late_ticks', None, '{:.3f}'),
+            ('sim timer overruns (> 20 steps)', 'overruns', None, '{}'),
+            ('sim cycles measured', 'cycles', None, '{}')]
+    for mode in modes:
+        echo, servo = results[(mode, 'echo')], results[(mode, 'servo')]
+        print()
+        print('scheduling: ' + ('SCHED_FIFO 20 + cpu_dma_latency 0 us (VSA_CUBEBOT_RT_PRIORITY=20, '
+                                'VSA_CUBEBOT_CPU_DMA_LATENCY_US=0)' if mode == 'rt' else 'normal (CFS)'))
+        print(f'{"figure":34s} {"echo":>13s} {"servo":>13s} {"goal":>7s} {"servo/goal":>10s} {"servo/echo":>10s}')
+        for title, key, goal, fmt in rows:
+            e, s = echo[key], servo[key]
+            ratio_goal = f'{s / goal:.2f}' if goal else ''
+            ratio_echo = f'{s / e:.2f}' if key != 'per_run' and isinstance(e, float) and e > 0 else ''
+            print(f'{title:34s} {fmt.format(e):>13s} {fmt.format(s):>13s} {("< " + str(goal)) if goal else "":>7s} '
+                  f'{ratio_goal:>10s} {ratio_echo:>10s}')
+    print(f'(servo/goal < 1 meets the goal; servo/echo compares the servo with the floor measured in the same '
+          f'session. Load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)')
+    plot(results, args.plot, args.algorithm)
+    print(f'plot: {args.plot}')
     return 0
 
 

@@ -109,3 +109,63 @@ def test_bad_qos_parameters_of_a_node_exit_2(param, word):
                            'dds', '--ros-args', '-p', param, '-p', 'count:=1'], env=env, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 2 and word in done.stderr and 'Traceback' not in done.stderr, done.stderr
+
+
+def test_cpu_wakeup_latency_request_writes_int32_and_holds_the_fd(tmp_path, monkeypatch):
+    import struct
+    from vsa_cubebot_control.transport.runner import request_cpu_wakeup_latency
+    device = tmp_path / 'cpu_dma_latency'
+    device.write_bytes(b'')
+    monkeypatch.setenv('VSA_CUBEBOT_CPU_DMA_LATENCY_US', '0')
+    fd, note = request_cpu_wakeup_latency(str(device))
+    assert fd is not None and 'at 0 us' in note
+    os.fstat(fd)                                   # still open: the request lasts while it is
+    os.close(fd)
+    assert struct.unpack('i', device.read_bytes()) == (0,)    # the PM QoS ABI: one native int32
+
+
+@pytest.mark.parametrize('value, word', [('-1', 'outside'), ('fast', 'fast'), ('20000', 'outside')])
+def test_cpu_wakeup_latency_bad_value_is_named_and_not_requested(tmp_path, monkeypatch, value, word):
+    from vsa_cubebot_control.transport.runner import request_cpu_wakeup_latency
+    device = tmp_path / 'cpu_dma_latency'
+    device.write_bytes(b'')
+    monkeypatch.setenv('VSA_CUBEBOT_CPU_DMA_LATENCY_US', value)
+    fd, note = request_cpu_wakeup_latency(str(device))
+    assert fd is None and 'VSA_CUBEBOT_CPU_DMA_LATENCY_US' in note and word in note
+    assert device.read_bytes() == b''
+
+
+def test_cpu_wakeup_latency_missing_device_is_named(tmp_path, monkeypatch):
+    from vsa_cubebot_control.transport.runner import request_cpu_wakeup_latency
+    monkeypatch.setenv('VSA_CUBEBOT_CPU_DMA_LATENCY_US', '0')
+    fd, note = request_cpu_wakeup_latency(str(tmp_path / 'absent'))
+    assert fd is None and 'absent' in note and 'not requested' in note
+    monkeypatch.delenv('VSA_CUBEBOT_CPU_DMA_LATENCY_US')
+    assert request_cpu_wakeup_latency(str(tmp_path / 'absent')) == (None, '')   # unset: nothing asked
+
+
+def test_run_node_logs_the_wakeup_latency_request_and_releases_it(monkeypatch, capfd):
+    import vsa_cubebot_control.transport.runner as runner
+    opened = []
+    real = runner.request_cpu_wakeup_latency
+
+    def fake(device=runner.CPU_DMA_LATENCY_DEVICE):
+        fd, note = real(os.devnull)                # a writable stand-in for the device
+        opened.append(fd)
+        return fd, note
+    closed = []
+    real_close = os.close
+
+    def close(fd):
+        closed.append(fd)
+        real_close(fd)
+    monkeypatch.setattr(runner, 'request_cpu_wakeup_latency', fake)
+    monkeypatch.setattr(os, 'close', close)
+    monkeypatch.setenv('VSA_CUBEBOT_CPU_DMA_LATENCY_US', '5')
+    thread, result = run_in_thread(['--transport', 'dds'])
+    assert Probe.instances, 'node was not constructed'
+    Probe.instances[0].t.shutdown()
+    thread.join(10)
+    assert result.get('status') == 0
+    assert 'holding' in capfd.readouterr().err and opened[0] is not None
+    assert opened[0] in closed                     # closed at exit: the request ended with the node

@@ -10,11 +10,18 @@ Sequence: parse, create the transport (:func:`.select.create_transport`), ``node
 NodeClass(transport)``, spin until SIGINT / SIGTERM (or ``transport.shutdown()``), then call
 ``node.close()`` if it exists, shut the transport down and return 0. A configuration error
 (bad parameter file / value, bad name) prints one line to stderr and returns 2.
+
+Real-time options (environment, each logged at start-up, ignored with a logged reason when the
+process lacks the right): ``VSA_CUBEBOT_RT_PRIORITY=1..99`` runs the node and the middleware
+threads it starts with SCHED_FIFO; ``VSA_CUBEBOT_CPU_DMA_LATENCY_US=0..10000`` holds a PM QoS
+request on ``/dev/cpu_dma_latency`` for the node's lifetime (no CPU idle state that takes longer
+than that to wake from). A 1 kHz torque loop wants both (see doc/servo_nodes.md, benchmark).
 """
 
 import argparse
 import os
 import signal
+import struct
 import sys
 import threading
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
@@ -87,6 +94,36 @@ def apply_realtime_priority() -> str:
     return f'running with SCHED_FIFO priority {priority}'
 
 
+DMA_LATENCY_ENV_VAR = 'VSA_CUBEBOT_CPU_DMA_LATENCY_US'
+CPU_DMA_LATENCY_DEVICE = '/dev/cpu_dma_latency'
+
+
+def request_cpu_wakeup_latency(device: str = CPU_DMA_LATENCY_DEVICE) -> Tuple[Optional[int], str]:
+    """If ``$VSA_CUBEBOT_CPU_DMA_LATENCY_US`` is 0..10000, ask the kernel (PM QoS, ``device``) to
+    keep every CPU out of idle states that take longer than that to wake from (0: polling idle),
+    as cyclictest and real-time control PCs do. The request lasts while the returned file
+    descriptor is open (close it at exit). Returns ``(fd or None, note for the log)``."""
+    raw = os.environ.get(DMA_LATENCY_ENV_VAR, '').strip()
+    if not raw:
+        return None, ''
+    try:
+        microseconds = int(raw)
+        if not 0 <= microseconds <= 10000:
+            raise ValueError(f'{raw} outside 0..10000 us')
+    except ValueError as exc:
+        return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({exc})'
+    try:
+        fd = os.open(device, os.O_WRONLY)
+    except OSError as exc:
+        return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({device}: {exc.strerror})'
+    try:
+        os.write(fd, struct.pack('i', microseconds))
+    except OSError as exc:
+        os.close(fd)
+        return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({device}: {exc.strerror})'
+    return fd, f'holding {device} at {microseconds} us (CPU idle states with a longer wake-up are off)'
+
+
 def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=f'ROS 2 node {prog} (vsa_cubebot_control)')
     parser.add_argument('--transport', choices=CHOICES, default=None,
@@ -128,6 +165,16 @@ def run_node(node_class: Callable[[Transport], Any], argv: Optional[Sequence[str
 def _run(node_class: Callable[[Transport], Any], args: argparse.Namespace, ros: List[str], node_name: str,
          namespace: str, stop: threading.Event, holder: Dict[str, Transport]) -> int:
     rt_note = apply_realtime_priority()
+    dma_fd, dma_note = request_cpu_wakeup_latency()
+    try:
+        return _run_transport(node_class, args, ros, node_name, namespace, stop, holder, [rt_note, dma_note])
+    finally:
+        if dma_fd is not None:
+            os.close(dma_fd)          # ends the wake-up latency request
+
+
+def _run_transport(node_class: Callable[[Transport], Any], args: argparse.Namespace, ros: List[str], node_name: str,
+                   namespace: str, stop: threading.Event, holder: Dict[str, Transport], notes: List[str]) -> int:
     try:
         ros_opts = parse_ros_args(ros)
         remap = dict(ros_opts['remap'])
@@ -140,8 +187,9 @@ def _run(node_class: Callable[[Transport], Any], args: argparse.Namespace, ros: 
         print(f'{node_name}: error: {exc}', file=sys.stderr)
         return 2
     holder['transport'] = transport
-    if rt_note:
-        transport.logger.info(rt_note)
+    for note in notes:
+        if note:
+            transport.logger.info(note)
     level = ros_opts['log_level'] or args.log_level
     if level:
         transport.logger.set_level('WARNING' if level.lower() == 'warn' else level)

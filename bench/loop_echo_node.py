@@ -1,0 +1,48 @@
+"""Transport-floor stand-in for the servo in ``bench_servo_loop.py``: answers every joint state at once.
+
+Same topics, QoS, reader depth, command layout (source stamp) and process structure as
+``cartesian_stiffness_servo`` with trigger joint_state, but no control law: the command is the
+gravity torque of the sim's start configuration (Nm, computed once), so the arm roughly holds
+still. What this loop misses is what the machine, the two DDS hops and the Python message
+handling miss by themselves; the servo's own share is the difference::
+
+    python bench/loop_echo_node.py --transport dds [--ros-args -p arm:=k1607]
+"""
+
+import os
+import sys
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from vsa_cubebot_control.arm_setup import load_arm  # noqa: E402
+from vsa_cubebot_control.nodes._common import command_dimension, freeze_startup_objects, stamp_ns  # noqa: E402
+from vsa_cubebot_control.nodes.cartesian_stiffness_servo import LATEST  # noqa: E402
+from vsa_cubebot_control.transport import QoS, Transport, run_node  # noqa: E402
+from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, MultiArrayLayout  # noqa: E402
+
+
+class LoopEchoNode:
+    """/joint_states -> constant gravity command on /effort_controller/commands, stamp passed on."""
+
+    def __init__(self, transport: Transport) -> None:
+        arm = transport.declare_parameter('arm', 'k1607', description='arm set-up (start configuration figure3)')
+        setup = load_arm(arm)
+        model = setup.robot.model
+        self.n = model.nv
+        gravity = pin.computeGeneralizedGravity(model, model.createData(), setup.configurations['figure3'])
+        self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(self.n, 0)]),
+                                      data=np.asarray(gravity, dtype=float).tolist())
+        self.pub = transport.create_publisher(Float64MultiArray, '/effort_controller/commands', QoS.COMMAND)
+        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, LATEST)
+        freeze_startup_objects()
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        self._msg.layout.dim[0] = command_dimension(self.n, stamp_ns(msg.header.stamp))
+        self.pub.publish(self._msg)
+
+
+if __name__ == '__main__':
+    sys.exit(run_node(LoopEchoNode, sys.argv[1:], 'loop_echo'))
