@@ -645,3 +645,35 @@ def test_sim_timer_jitter_does_not_skip_ticks(monkeypatch):
         assert node.steps == 9 and published[-1] == 9
     finally:
         tr.shutdown()
+
+
+def test_sim_diagnostics_latency_covers_the_recent_window_at_a_bounded_cost():
+    """The 2 Hz diagnostics' percentiles come from the last DIAGNOSTICS_WINDOW commands, so their
+    cost does not grow with the run (over all samples: 0.4 ms after 20 s, 5 ms after 200 s at
+    1 kHz, inside the sim's 1 ms loop); the .npz at shutdown still gets every sample."""
+    from vsa_cubebot_control.nodes import torque_arm_sim as mod
+    tr = create_transport('sim_diag_test', backend='dds', domain_id=DOMAIN)
+    try:
+        node = mod.TorqueArmSimNode(tr)
+        w = mod.DIAGNOSTICS_WINDOW
+
+        def diag_seconds():
+            best = math.inf
+            for _ in range(5):
+                t0 = time.perf_counter()
+                node.publish_diagnostics()
+                best = min(best, time.perf_counter() - t0)
+            return best
+        node._latency[:w] = 300_000                        # 0.3 ms
+        node._n_latency = w
+        short = diag_seconds()
+        n = mod.LATENCY_CAPACITY
+        node._latency[:n - w] = 5_000_000                  # an old 5 ms stretch ...
+        node._latency[n - w:n] = 300_000                   # ... then the last window at 0.3 ms
+        node._n_latency = n
+        recent = node.latency_summary(last=w)
+        assert recent['p99_ms'] == pytest.approx(0.3) and recent['max_ms'] == pytest.approx(0.3)
+        assert node.latency_summary()['p50_ms'] == pytest.approx(5.0)      # the whole run, on demand
+        assert diag_seconds() < 3.0 * short + 2e-4, 'diagnostics cost grew with the number of samples'
+    finally:
+        tr.shutdown()

@@ -57,6 +57,9 @@ from ._common import OK, WARN, command_source_stamp_ns, diagnostic_array, freeze
 
 NODE_NAME = 'torque_arm_sim'
 LATENCY_CAPACITY = 200_000
+#: latency samples behind the /diagnostics percentiles: the last ~2 s at 1 kHz. Over all samples
+#: the 2 Hz diagnostics took 0.4 ms after 20 s and 5 ms after 200 s, holding up the loop
+DIAGNOSTICS_WINDOW = 2000
 
 
 class TorqueArmSimNode:
@@ -306,9 +309,10 @@ class TorqueArmSimNode:
                                                                            z=float(w[5])))))
 
     # ------------------------------------------------------------ reporting
-    def latency_summary(self) -> dict:
-        """Command latency (ms) p50 / p99 / max and missed cycles (%) so far."""
-        lat = self._latency[:self._n_latency] * 1e-6
+    def latency_summary(self, last: Optional[int] = None) -> dict:
+        """Command latency (ms) p50 / p99 / max over all samples (or the ``last`` ones) and the
+        missed cycles (%) so far."""
+        lat = self._latency[max(0, self._n_latency - last) if last else 0:self._n_latency] * 1e-6
         out = {'samples': int(lat.size), 'missed_cycles': self.missed, 'checked_cycles': self.checked,
                'missed_percent': 100.0 * self.missed / self.checked if self.checked else float('nan'),
                'stale_steps': self.stale_steps, 'stale_checked': self.stale_checked,
@@ -326,7 +330,7 @@ class TorqueArmSimNode:
             level, message = WARN, f'stale command (> {self.command_timeout} s): zero torque (a real drive would brake)'
         else:
             level, message = OK, 'running'
-        s = self.latency_summary()
+        s = self.latency_summary(last=DIAGNOSTICS_WINDOW)
         values = [('sim_time', f'{self.sim.t:.3f}'), ('steps', self.steps), ('overruns', self.overruns),
                   ('commands', self.commands), ('rejected_commands', self.rejected), ('published', self.published),
                   ('stale_command', self._stale), ('pedestal_clamp', self.sim.clamp is not None),
