@@ -677,3 +677,26 @@ def test_sim_diagnostics_latency_covers_the_recent_window_at_a_bounded_cost():
         assert diag_seconds() < 3.0 * short + 2e-4, 'diagnostics cost grew with the number of samples'
     finally:
         tr.shutdown()
+
+
+def test_sim_first_diagnostics_with_latency_samples_is_not_a_cold_start():
+    """In a fresh process numpy's first percentile call costs ~6 ms (lazy set-up); the sim's first
+    diagnostics with latency samples used to pay it inside the 1 kHz loop (one missed cycle and a
+    ~7 ms max latency in every benchmark run). The node now warms it up at start-up."""
+    code = '\n'.join([
+        'import time, numpy as np',
+        'from vsa_cubebot_control.transport import create_transport',
+        'from vsa_cubebot_control.nodes.torque_arm_sim import TorqueArmSimNode',
+        f"tr = create_transport('sim_cold_test', backend='dds', domain_id={DOMAIN})",
+        'node = TorqueArmSimNode(tr)',
+        'node._latency[:100] = 300_000; node._n_latency = 100',
+        'times = []',
+        'for _ in range(3):',
+        '    t0 = time.perf_counter(); node.publish_diagnostics(); times.append(time.perf_counter() - t0)',
+        'tr.shutdown()',
+        'print(" ".join(repr(t) for t in times))'])
+    out = subprocess.run([sys.executable, '-c', code], env=make_env(DOMAIN), capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    first, *rest = (float(v) for v in out.stdout.split())
+    assert first < 3.0 * min(rest) + 1e-3, f'first diagnostics {first * 1e3:.2f} ms vs {min(rest) * 1e3:.2f} ms later'

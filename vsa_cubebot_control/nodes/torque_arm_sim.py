@@ -173,6 +173,9 @@ class TorqueArmSimNode:
         transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.COMMAND)
         transport.create_timer(self.dt, self._on_timer)
         transport.create_timer(1.0 / diag_rate, self.publish_diagnostics)
+        # numpy's first percentile call imports and sets up ~6 ms worth of code: do it now, not in the
+        # first diagnostics with latency samples (which missed one cycle of every benchmark run)
+        np.percentile(np.zeros(2), [50, 99, 100])
         freeze_startup_objects()    # no multi-ms full GC pauses in the 1 kHz loop
 
     # ------------------------------------------------------------ parameters
