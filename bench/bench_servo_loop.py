@@ -1,7 +1,7 @@
 """Closed-loop benchmark: cartesian_stiffness_servo + torque_arm_sim, two processes over dds, 1 kHz.
 
     PYTHONPATH=. /work/venv/bin/python bench/bench_servo_loop.py [--seconds 8] [--rounds 2]
-        [--modes normal,rt] [--algorithm jacobian_transpose] [--plot out/bench_servo_loop_latency.png]
+        [--modes normal,rt,rt_pinned] [--algorithm jacobian_transpose] [--plot out/bench_servo_loop_latency.png]
 
 The sim (physics and joint states at 1 kHz, wall-clock timer) stamps each joint state with its
 publication time; the servo (trigger joint_state) answers each with an effort command whose
@@ -18,7 +18,8 @@ Python message handling), each under normal scheduling and under ``rt`` = what a
 deployment of a 1 kHz loop sets (SCHED_FIFO 20 and a /dev/cpu_dma_latency 0 request, through
 the nodes' VSA_CUBEBOT_RT_PRIORITY / VSA_CUBEBOT_CPU_DMA_LATENCY_US; needs root or CAP_SYS_NICE,
 else the table says NOT APPLIED). Runs are interleaved (echo, servo, echo, servo, ...) so both
-see the same machine; counts are summed over the rounds. Goals (issue 6): p99 latency < 1 ms,
+see the same machine; counts are summed over the rounds. ``rt_pinned`` adds one CPU per node
+(VSA_CUBEBOT_CPU_AFFINITY: the sim on the first CPU, the servo or echo on the last). Goals (issue 6): p99 latency < 1 ms,
 missed cycles < 0.1 %. Random ROS_DOMAIN_ID per run; the first second after the first command
 is warm-up and not counted. Plot: complementary CDF of the latency per configuration.
 """
@@ -46,25 +47,34 @@ PARTNERS = {
 }
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
 RT_ENV = {'VSA_CUBEBOT_RT_PRIORITY': '20', 'VSA_CUBEBOT_CPU_DMA_LATENCY_US': '0'}
+MODE_TITLES = {
+    'normal': 'normal (CFS), no pinning',
+    'rt': 'SCHED_FIFO 20 + cpu_dma_latency 0 us (VSA_CUBEBOT_RT_PRIORITY=20, VSA_CUBEBOT_CPU_DMA_LATENCY_US=0)',
+    'rt_pinned': 'rt + one CPU per node (VSA_CUBEBOT_CPU_AFFINITY: sim on the first CPU, servo / echo on the last)',
+}
 
 
 def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -> dict:
     """One closed loop (torque_arm_sim + ``partner``) over dds; the counters of the sim's latency file."""
     env = dict(os.environ)
-    for key in RT_ENV:
+    for key in (*RT_ENV, 'VSA_CUBEBOT_CPU_AFFINITY'):
         env.pop(key, None)
-    if mode == 'rt':
+    if mode in ('rt', 'rt_pinned'):
         env.update(RT_ENV)
     env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
     env.pop('CYCLONEDDS_URI', None)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     lat_file = os.path.join(tempfile.mkdtemp(prefix='bench_servo_loop_'), 'latency.npz')
+    sim_env, other_env = dict(env), dict(env)
+    if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
+        cpus = sorted(os.sched_getaffinity(0))
+        sim_env['VSA_CUBEBOT_CPU_AFFINITY'], other_env['VSA_CUBEBOT_CPU_AFFINITY'] = str(cpus[0]), str(cpus[-1])
     sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', 'dds',
                             '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                           env=sim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     cmd = PARTNERS[partner] + (['--ros-args', '-p', f'algorithm:={args.algorithm}'] if partner == 'servo' else [])
-    other = subprocess.Popen([sys.executable] + cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    print(f'{progress} {mode:6s} {partner:5s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
+    other = subprocess.Popen([sys.executable] + cmd, env=other_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    print(f'{progress} {mode:9s} {partner:5s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
           f'{args.seconds:.0f} s ...', end='', flush=True)
     start = time.monotonic()
     while time.monotonic() - start < args.seconds + 1.0 + 4.0:     # process start (imports, discovery) ~3-4 s
@@ -129,8 +139,8 @@ def plot(results: dict, path: Path, algorithm: str) -> None:
     for (mode, partner), fig_ in results.items():
         lat = np.sort(fig_['lat_ms'])
         ccdf = 1.0 - np.arange(lat.size) / lat.size
-        ax.step(lat, ccdf, where='post', label=f'{partner} ({"SCHED_FIFO 20 + cpu_dma_latency 0" if mode == "rt" else "normal"})'
-                f': {fig_["missed"]:.3f} % missed', linestyle='-' if partner == 'servo' else '--')
+        ax.step(lat, ccdf, where='post', label=f'{partner}, {mode}: {fig_["missed"]:.3f} % missed',
+                linestyle='-' if partner == 'servo' else '--')
     ax.axvline(1.0, color='k', linewidth=0.8)
     ax.axhline(GOAL_MISSED_PERCENT / 100.0, color='r', linewidth=0.8, linestyle=':')
     ax.text(1.05, 2e-1, '1 ms deadline', fontsize=8)
@@ -155,15 +165,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=8.0, help='measured duration of each loop run (s)')
     parser.add_argument('--rounds', type=int, default=2, help='runs per configuration, interleaved (>= 1)')
-    parser.add_argument('--modes', default='normal,rt', help="comma list of 'normal' (default scheduling) and "
-                        "'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0; needs root or CAP_SYS_NICE)")
+    parser.add_argument('--modes', default='normal,rt,rt_pinned', help="comma list of 'normal' (default "
+                        "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0; needs root or CAP_SYS_NICE) and "
+                        "'rt_pinned' (rt + one CPU per node)")
     parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
     parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
                         help='latency CCDF plot (PNG)')
     args = parser.parse_args()
     modes = [m.strip() for m in args.modes.split(',') if m.strip()]
-    if not modes or any(m not in ('normal', 'rt') for m in modes) or args.rounds < 1 or not args.seconds > 0:
-        parser.error("--modes takes 'normal' and/or 'rt'; --rounds >= 1; --seconds > 0")
+    if not modes or any(m not in MODE_TITLES for m in modes) or args.rounds < 1 or not args.seconds > 0:
+        parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --rounds >= 1; --seconds > 0")
     order = [(mode, partner) for _ in range(args.rounds) for mode in modes for partner in ('echo', 'servo')]
     runs: dict = {}
     notes: set = set()
@@ -194,8 +205,7 @@ def main() -> int:
     for mode in modes:
         echo, servo = results[(mode, 'echo')], results[(mode, 'servo')]
         print()
-        print('scheduling: ' + ('SCHED_FIFO 20 + cpu_dma_latency 0 us (VSA_CUBEBOT_RT_PRIORITY=20, '
-                                'VSA_CUBEBOT_CPU_DMA_LATENCY_US=0)' if mode == 'rt' else 'normal (CFS)'))
+        print(f'scheduling {mode}: {MODE_TITLES[mode]}')
         print(f'{"figure":34s} {"echo":>13s} {"servo":>13s} {"goal":>7s} {"servo/goal":>10s} {"servo/echo":>10s}')
         for title, key, goal, fmt in rows:
             e, s = echo[key], servo[key]

@@ -169,3 +169,41 @@ def test_run_node_logs_the_wakeup_latency_request_and_releases_it(monkeypatch, c
     assert result.get('status') == 0
     assert 'holding' in capfd.readouterr().err and opened[0] is not None
     assert opened[0] in closed                     # closed at exit: the request ended with the node
+
+
+@pytest.mark.parametrize('text, cpus', [('1', {1}), ('0,2', {0, 2}), ('2-3', {2, 3}), (' 0, 2-4 ', {0, 2, 3, 4})])
+def test_cpu_list_parses_the_linux_cpulist_format(text, cpus):
+    from vsa_cubebot_control.transport.runner import parse_cpu_list
+    assert parse_cpu_list(text) == cpus
+
+
+@pytest.mark.parametrize('text, word', [('one', "'one'"), ('3-1', 'backwards'), ('1,', "''"), ('-2', "'-2'")])
+def test_cpu_list_errors_name_the_bad_part(text, word):
+    from vsa_cubebot_control.transport.runner import parse_cpu_list
+    with pytest.raises(ValueError, match=word):
+        parse_cpu_list(text)
+
+
+def _affinity_in_child(value):
+    import subprocess
+    import sys
+    code = ('import os; from vsa_cubebot_control.transport.runner import apply_cpu_affinity; '
+            'note = apply_cpu_affinity(); print(sorted(os.sched_getaffinity(0))); print(note)')
+    env = dict(os.environ, VSA_CUBEBOT_CPU_AFFINITY=value)
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    cpus, note = out.stdout.splitlines()
+    return eval(cpus), note      # noqa: S307 - our own child's print of a list of ints
+
+
+def test_cpu_affinity_pins_the_process():
+    last = max(os.sched_getaffinity(0))
+    cpus, note = _affinity_in_child(str(last))
+    assert cpus == [last] and f'pinned to CPU {last}' in note
+
+
+def test_cpu_affinity_unavailable_cpu_is_named_and_nothing_changes():
+    before = sorted(os.sched_getaffinity(0))
+    cpus, note = _affinity_in_child('4095')
+    assert cpus == before
+    assert 'VSA_CUBEBOT_CPU_AFFINITY' in note and 'CPU 4095 is not available' in note

@@ -15,7 +15,8 @@ Real-time options (environment, each logged at start-up, ignored with a logged r
 process lacks the right): ``VSA_CUBEBOT_RT_PRIORITY=1..99`` runs the node and the middleware
 threads it starts with SCHED_FIFO; ``VSA_CUBEBOT_CPU_DMA_LATENCY_US=0..10000`` holds a PM QoS
 request on ``/dev/cpu_dma_latency`` for the node's lifetime (no CPU idle state that takes longer
-than that to wake from). A 1 kHz torque loop wants both (see doc/servo_nodes.md, benchmark).
+than that to wake from); ``VSA_CUBEBOT_CPU_AFFINITY=1`` (a cpulist: ``0,2-3``) pins the node and its
+middleware threads to those CPUs. A 1 kHz torque loop wants all three (doc/servo_nodes.md, benchmark).
 """
 
 import argparse
@@ -24,7 +25,7 @@ import signal
 import struct
 import sys
 import threading
-from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Tuple
 
 from ..errors import VsaCubebotError
 from .interface import Transport
@@ -92,6 +93,43 @@ def apply_realtime_priority() -> str:
     except (ValueError, AttributeError, OSError) as exc:
         return f'{RT_ENV_VAR}={raw!r}: real-time priority not applied ({exc})'
     return f'running with SCHED_FIFO priority {priority}'
+
+
+AFFINITY_ENV_VAR = 'VSA_CUBEBOT_CPU_AFFINITY'
+
+
+def parse_cpu_list(text: str) -> Set[int]:
+    """``'1'``, ``'0,2'``, ``'2-3'`` or ``'0,2-3'`` (the Linux cpulist format) -> set of CPU numbers."""
+    cpus: Set[int] = set()
+    for part in text.split(','):
+        part = part.strip()
+        first, dash, last = part.partition('-')
+        if not first.isdigit() or (dash and not last.isdigit()):
+            raise ValueError(f'{part!r} is not a CPU number or range (e.g. 1 or 2-3)')
+        lo, hi = int(first), int(last) if dash else int(first)
+        if hi < lo:
+            raise ValueError(f'range {part!r} runs backwards')
+        cpus.update(range(lo, hi + 1))
+    return cpus
+
+
+def apply_cpu_affinity() -> str:
+    """If ``$VSA_CUBEBOT_CPU_AFFINITY`` is a CPU list, pin this thread (and the middleware threads
+    it starts later, which inherit it) to those CPUs, as ros2_control's ``cpu_affinity`` does.
+    Returns a note for the log."""
+    raw = os.environ.get(AFFINITY_ENV_VAR, '').strip()
+    if not raw:
+        return ''
+    try:
+        cpus = parse_cpu_list(raw)
+        allowed = os.sched_getaffinity(0)
+        if not cpus <= allowed:
+            raise ValueError(f'CPU {min(cpus - allowed)} is not available (allowed: '
+                             f'{",".join(str(c) for c in sorted(allowed))})')
+        os.sched_setaffinity(0, cpus)
+    except (ValueError, AttributeError, OSError) as exc:
+        return f'{AFFINITY_ENV_VAR}={raw!r}: CPU affinity not applied ({exc})'
+    return f'pinned to CPU {",".join(str(c) for c in sorted(cpus))}'
 
 
 DMA_LATENCY_ENV_VAR = 'VSA_CUBEBOT_CPU_DMA_LATENCY_US'
@@ -164,10 +202,10 @@ def run_node(node_class: Callable[[Transport], Any], argv: Optional[Sequence[str
 
 def _run(node_class: Callable[[Transport], Any], args: argparse.Namespace, ros: List[str], node_name: str,
          namespace: str, stop: threading.Event, holder: Dict[str, Transport]) -> int:
-    rt_note = apply_realtime_priority()
+    rt_notes = [apply_realtime_priority(), apply_cpu_affinity()]
     dma_fd, dma_note = request_cpu_wakeup_latency()
     try:
-        return _run_transport(node_class, args, ros, node_name, namespace, stop, holder, [rt_note, dma_note])
+        return _run_transport(node_class, args, ros, node_name, namespace, stop, holder, rt_notes + [dma_note])
     finally:
         if dma_fd is not None:
             os.close(dma_fd)          # ends the wake-up latency request
