@@ -15,8 +15,8 @@ own timer jitter), and the sim's late ticks (> 0.5 ms late: the machine's wake-u
 Side by side in one run: the same loop with ``bench/loop_echo_node.py`` in place of the servo
 (answers at once with a constant command: the floor of this machine, the two DDS hops and the
 Python message handling), each under normal scheduling and under ``rt`` = what a real-time
-deployment of a 1 kHz loop sets (SCHED_FIFO 20 and a /dev/cpu_dma_latency 0 request, through
-the nodes' VSA_CUBEBOT_RT_PRIORITY / VSA_CUBEBOT_CPU_DMA_LATENCY_US; needs root or CAP_SYS_NICE,
+deployment of a 1 kHz loop sets (SCHED_FIFO 20, a /dev/cpu_dma_latency 0 request and mlockall,
+through the nodes' VSA_CUBEBOT_RT_PRIORITY / _CPU_DMA_LATENCY_US / _LOCK_MEMORY; needs root or CAP_SYS_NICE,
 else the table says NOT APPLIED). Runs are interleaved (echo, servo, echo, servo, ...) so both
 see the same machine; counts are summed over the rounds. ``rt_pinned`` adds one CPU per node
 (VSA_CUBEBOT_CPU_AFFINITY: the sim on the first CPU, the servo or echo on the last). Goals (issue 6): p99 latency < 1 ms,
@@ -46,10 +46,12 @@ PARTNERS = {
     'servo': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo', '--transport', 'dds'],
 }
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
-RT_ENV = {'VSA_CUBEBOT_RT_PRIORITY': '20', 'VSA_CUBEBOT_CPU_DMA_LATENCY_US': '0'}
+RT_ENV = {'VSA_CUBEBOT_RT_PRIORITY': '20', 'VSA_CUBEBOT_CPU_DMA_LATENCY_US': '0', 'VSA_CUBEBOT_LOCK_MEMORY': '1'}
+MODE_COLORS = {'normal': 'tab:orange', 'rt': 'tab:blue', 'rt_pinned': 'tab:green'}
 MODE_TITLES = {
     'normal': 'normal (CFS), no pinning',
-    'rt': 'SCHED_FIFO 20 + cpu_dma_latency 0 us (VSA_CUBEBOT_RT_PRIORITY=20, VSA_CUBEBOT_CPU_DMA_LATENCY_US=0)',
+    'rt': 'SCHED_FIFO 20 + cpu_dma_latency 0 us + mlockall (VSA_CUBEBOT_RT_PRIORITY=20, '
+          'VSA_CUBEBOT_CPU_DMA_LATENCY_US=0, VSA_CUBEBOT_LOCK_MEMORY=1)',
     'rt_pinned': 'rt + one CPU per node (VSA_CUBEBOT_CPU_AFFINITY: sim on the first CPU, servo / echo on the last)',
 }
 
@@ -72,7 +74,8 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
     sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', 'dds',
                             '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
                            env=sim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    cmd = PARTNERS[partner] + (['--ros-args', '-p', f'algorithm:={args.algorithm}'] if partner == 'servo' else [])
+    servo_params = [f'algorithm:={args.algorithm}', *args.servo_param]
+    cmd = PARTNERS[partner] + (['--ros-args'] + [a for p in servo_params for a in ('-p', p)] if partner == 'servo' else [])
     other = subprocess.Popen([sys.executable] + cmd, env=other_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     print(f'{progress} {mode:9s} {partner:5s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
           f'{args.seconds:.0f} s ...', end='', flush=True)
@@ -95,7 +98,7 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
         if proc.returncode != 0:
             errors.append(f'{name} exited with {proc.returncode}: {err[-2000:]}')
         notes.update(line.split(']: ', 1)[-1] for line in (out + err).splitlines()
-                     if 'not applied' in line or 'not requested' in line)
+                     if 'not applied' in line or 'not requested' in line or 'not locked' in line)
     if errors or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written')
     raw = dict(np.load(lat_file))
@@ -140,7 +143,7 @@ def plot(results: dict, path: Path, algorithm: str) -> None:
         lat = np.sort(fig_['lat_ms'])
         ccdf = 1.0 - np.arange(lat.size) / lat.size
         ax.step(lat, ccdf, where='post', label=f'{partner}, {mode}: {fig_["missed"]:.3f} % missed',
-                linestyle='-' if partner == 'servo' else '--')
+                linestyle='-' if partner == 'servo' else '--', color=MODE_COLORS[mode])
     ax.axvline(1.0, color='k', linewidth=0.8)
     ax.axhline(GOAL_MISSED_PERCENT / 100.0, color='r', linewidth=0.8, linestyle=':')
     ax.text(1.05, 2e-1, '1 ms deadline', fontsize=8)
@@ -166,9 +169,11 @@ def main() -> int:
     parser.add_argument('--seconds', type=float, default=8.0, help='measured duration of each loop run (s)')
     parser.add_argument('--rounds', type=int, default=2, help='runs per configuration, interleaved (>= 1)')
     parser.add_argument('--modes', default='normal,rt,rt_pinned', help="comma list of 'normal' (default "
-                        "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0; needs root or CAP_SYS_NICE) and "
+                        "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0 + mlockall; needs root) and "
                         "'rt_pinned' (rt + one CPU per node)")
     parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
+    parser.add_argument('--servo-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='extra servo parameter (repeatable), e.g. diagnostics_rate_hz:=1.0')
     parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
                         help='latency CCDF plot (PNG)')
     args = parser.parse_args()

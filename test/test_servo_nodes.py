@@ -22,7 +22,7 @@ from proc_util import make_env
 from vsa_cubebot_control.nodes._common import command_source_stamp_ns
 from vsa_cubebot_control.transport import QoS, create_transport
 from vsa_cubebot_control.transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState,
-                                                    PoseStamped, Time, WrenchStamped)
+                                                    MultiArrayLayout, PoseStamped, Time, WrenchStamped)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -700,3 +700,64 @@ def test_sim_first_diagnostics_with_latency_samples_is_not_a_cold_start():
     assert out.returncode == 0, out.stderr
     first, *rest = (float(v) for v in out.stdout.split())
     assert first < 3.0 * min(rest) + 1e-3, f'first diagnostics {first * 1e3:.2f} ms vs {min(rest) * 1e3:.2f} ms later'
+
+
+def test_sim_diagnostics_wait_for_the_next_command_while_commands_flow():
+    """The sim's 2 Hz diagnostics go out right after a command arrives (the slack before the next
+    tick) while commands flow, and straight from the timer before the first command or when
+    commands have stopped."""
+    from vsa_cubebot_control.nodes import torque_arm_sim as mod
+    from vsa_cubebot_control.nodes._common import command_dimension
+    tr = create_transport('sim_diag_defer_test', backend='dds', domain_id=DOMAIN)
+    try:
+        node = mod.TorqueArmSimNode(tr)
+        sent = []
+        node.diag_pub.publish = lambda m: sent.append(m)
+        node._on_diagnostics_timer()                       # no command yet: published at once
+        assert len(sent) == 1
+        cmd = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(7, time.time_ns())]),
+                                data=[0.0] * 7)
+        node._on_command(cmd)
+        node._on_diagnostics_timer()                       # commands flow: deferred ...
+        assert len(sent) == 1 and node._diagnostics_due
+        node._on_command(cmd)                              # ... to just after the next command
+        assert len(sent) == 2 and not node._diagnostics_due
+        node._on_command(cmd)
+        assert len(sent) == 2                              # once per timer tick, not per command
+        node._stale = True                                 # commands stopped: straight from the timer
+        node._on_diagnostics_timer()
+        assert len(sent) == 3
+    finally:
+        tr.shutdown()
+
+
+def test_servo_diagnostics_wait_for_the_next_command_while_joint_states_flow():
+    """While joint states drive the loop the servo's 10 Hz diagnostics go out right after the next
+    command, in the same callback (the slack before the next joint state), not from the timer at
+    any phase, where a joint state arriving meanwhile waits for them; with no joint states (or
+    stale ones) the timer publishes them itself."""
+    from vsa_cubebot_control.nodes.cartesian_stiffness_servo import CartesianStiffnessServoNode
+    tr = create_transport('servo_diag_defer_test', backend='dds', domain_id=DOMAIN)
+    try:
+        node = CartesianStiffnessServoNode(tr)
+        events = []
+        node.cmd_pub.publish = lambda m: events.append('cmd')
+        node.diag_pub.publish = lambda m: events.append('diag')
+        node._on_diagnostics_timer()                      # no joint state yet: at once
+        assert events == ['diag']
+        state = JointState(header=Header(stamp=Time(sec=0, nanosec=0)), name=JOINTS, position=FIGURE3,
+                           velocity=[0.0] * 7)
+        node._on_joint_state(state)                       # one cycle: one command (+ the mode change)
+        assert events == ['diag', 'cmd', 'diag']
+        del events[:]
+        node._on_diagnostics_timer()                      # states flow: deferred ...
+        assert events == [] and node._diagnostics_due
+        node._on_joint_state(state)                       # ... to right after the next command
+        assert events == ['cmd', 'diag'] and not node._diagnostics_due
+        node._on_joint_state(state)
+        assert events[-1] == 'cmd'                        # once per timer tick
+        node._last_state_mono -= 10.0                     # joint states stopped: from the timer again
+        node._on_diagnostics_timer()
+        assert events[-1] == 'diag'
+    finally:
+        tr.shutdown()

@@ -207,3 +207,33 @@ def test_cpu_affinity_unavailable_cpu_is_named_and_nothing_changes():
     cpus, note = _affinity_in_child('4095')
     assert cpus == before
     assert 'VSA_CUBEBOT_CPU_AFFINITY' in note and 'CPU 4095 is not available' in note
+
+
+def _lock_in_child(value):
+    import subprocess
+    import sys
+    code = ('from vsa_cubebot_control.transport.runner import lock_memory; print(lock_memory()); '
+            "print([l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1])")
+    env = dict(os.environ, VSA_CUBEBOT_LOCK_MEMORY=value)
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    note, locked_kb = out.stdout.splitlines()
+    return note, int(locked_kb)
+
+
+def test_lock_memory_locks_the_process_or_says_why():
+    note, locked_kb = _lock_in_child('1')
+    if 'not locked' in note:                       # no CAP_IPC_LOCK / RLIMIT_MEMLOCK too small: named
+        assert 'VSA_CUBEBOT_LOCK_MEMORY' in note and locked_kb == 0
+    else:
+        assert note == 'all memory locked in RAM (mlockall)' and locked_kb > 1000   # the interpreter at least
+
+
+@pytest.mark.parametrize('value, locked', [('0', False), ('', False), ('maybe', False)])
+def test_lock_memory_off_or_bad_value_locks_nothing(value, locked):
+    note, locked_kb = _lock_in_child(value)
+    assert locked_kb == 0
+    if value == 'maybe':
+        assert "'maybe'" in note and 'expected 1 / true' in note
+    else:
+        assert note == ''

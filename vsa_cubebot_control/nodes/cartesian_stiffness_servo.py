@@ -175,7 +175,8 @@ class CartesianStiffnessServoNode:
         # so that it does not wake the process between joint states for nothing
         watchdog = self.period if self.trigger == 'timer' else max(self.period, self._stale_timeout / 10.0)
         transport.create_timer(watchdog, self._on_timer)
-        transport.create_timer(1.0 / diag_rate, self.publish_diagnostics)
+        self._diagnostics_due = False
+        transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
         freeze_startup_objects()    # no multi-ms full GC pauses in the 1 kHz loop
 
     # ------------------------------------------------------------ parameters
@@ -250,6 +251,14 @@ class CartesianStiffnessServoNode:
         if self.trigger == 'timer' or time.monotonic() - self._last_state_mono > self._stale_timeout:
             self._cycle()
 
+    def _on_diagnostics_timer(self) -> None:
+        # while joint states drive the loop, publish right after the next command (in the slack
+        # before the following joint state), never between a joint state and its command
+        if self.trigger == 'joint_state' and time.monotonic() - self._last_state_mono <= self._stale_timeout:
+            self._diagnostics_due = True
+        else:
+            self.publish_diagnostics()
+
     def _cycle(self) -> None:
         t0 = time.perf_counter()
         now = self.t.now()
@@ -279,6 +288,8 @@ class CartesianStiffnessServoNode:
             self.publish_diagnostics()
         if self.cycles % self.publish_divider == 0:
             self._publish_feedback(mode == 'servo')
+        if self._diagnostics_due:
+            self.publish_diagnostics()
         self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - t0) * 1e6)
 
     def _publish_feedback(self, servoing: bool) -> None:
@@ -296,6 +307,7 @@ class CartesianStiffnessServoNode:
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""
+        self._diagnostics_due = False
         st = self.servo.status
         if self._q is None:
             level, message = WARN, 'waiting for joint states on /joint_states'

@@ -172,7 +172,8 @@ class TorqueArmSimNode:
         self.diag_pub = transport.create_publisher(DiagnosticArray, '/diagnostics', QoS.STREAM)
         transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.COMMAND)
         transport.create_timer(self.dt, self._on_timer)
-        transport.create_timer(1.0 / diag_rate, self.publish_diagnostics)
+        self._diagnostics_due = False
+        transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
         # numpy's first percentile call imports and sets up ~6 ms worth of code: do it now, not in the
         # first diagnostics with latency samples (which missed one cycle of every benchmark run)
         np.percentile(np.zeros(2), [50, 99, 100])
@@ -230,6 +231,16 @@ class TorqueArmSimNode:
                 self.checked += 1
                 if now_ns - stamp > self._deadline_ns:
                     self._miss(stamp)
+        if self._diagnostics_due:
+            self.publish_diagnostics()
+
+    def _on_diagnostics_timer(self) -> None:
+        # while commands flow, publish right after the next one arrives (the slack before the next
+        # tick), never between a joint state and the command that answers it
+        if self._have_command and not self._stale:
+            self._diagnostics_due = True
+        else:
+            self.publish_diagnostics()
 
     # ------------------------------------------------------------ physics
     def _on_timer(self) -> None:
@@ -326,6 +337,7 @@ class TorqueArmSimNode:
 
     def publish_diagnostics(self) -> None:
         """Sim status: braked / running / zero torque (stale command), counters, latency summary."""
+        self._diagnostics_due = False
         if not self._have_command:
             level, message = (OK, 'braked, waiting for the first command') if self.brake_until_first_command \
                 else (WARN, 'no command yet: zero torque')

@@ -16,7 +16,8 @@ process lacks the right): ``VSA_CUBEBOT_RT_PRIORITY=1..99`` runs the node and th
 threads it starts with SCHED_FIFO; ``VSA_CUBEBOT_CPU_DMA_LATENCY_US=0..10000`` holds a PM QoS
 request on ``/dev/cpu_dma_latency`` for the node's lifetime (no CPU idle state that takes longer
 than that to wake from); ``VSA_CUBEBOT_CPU_AFFINITY=1`` (a cpulist: ``0,2-3``) pins the node and its
-middleware threads to those CPUs. A 1 kHz torque loop wants all three (doc/servo_nodes.md, benchmark).
+middleware threads to those CPUs; ``VSA_CUBEBOT_LOCK_MEMORY=1`` locks the process in RAM
+(mlockall). A 1 kHz torque loop wants all four (doc/servo_nodes.md, benchmark).
 """
 
 import argparse
@@ -132,6 +133,30 @@ def apply_cpu_affinity() -> str:
     return f'pinned to CPU {",".join(str(c) for c in sorted(cpus))}'
 
 
+LOCK_MEMORY_ENV_VAR = 'VSA_CUBEBOT_LOCK_MEMORY'
+_MCL_CURRENT, _MCL_FUTURE = 1, 2         # <sys/mman.h> on Linux
+
+
+def lock_memory() -> str:
+    """If ``$VSA_CUBEBOT_LOCK_MEMORY`` is 1 / true, lock every present and future page of the
+    process in RAM (``mlockall``), as ros2_control's ``lock_memory`` does: no page of the loop's
+    code or data is reclaimed and faulted back in the middle of a cycle. Returns a note for the log."""
+    raw = os.environ.get(LOCK_MEMORY_ENV_VAR, '').strip().lower()
+    if raw in ('', '0', 'false', 'no', 'off'):
+        return ''
+    if raw not in ('1', 'true', 'yes', 'on'):
+        return f'{LOCK_MEMORY_ENV_VAR}={raw!r}: memory not locked (expected 1 / true or 0 / false)'
+    try:
+        import ctypes
+        import ctypes.util
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6', use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            raise OSError(ctypes.get_errno(), os.strerror(ctypes.get_errno()))
+    except (OSError, AttributeError) as exc:
+        return f'{LOCK_MEMORY_ENV_VAR}={raw!r}: memory not locked ({exc})'
+    return 'all memory locked in RAM (mlockall)'
+
+
 DMA_LATENCY_ENV_VAR = 'VSA_CUBEBOT_CPU_DMA_LATENCY_US'
 CPU_DMA_LATENCY_DEVICE = '/dev/cpu_dma_latency'
 
@@ -202,7 +227,7 @@ def run_node(node_class: Callable[[Transport], Any], argv: Optional[Sequence[str
 
 def _run(node_class: Callable[[Transport], Any], args: argparse.Namespace, ros: List[str], node_name: str,
          namespace: str, stop: threading.Event, holder: Dict[str, Transport]) -> int:
-    rt_notes = [apply_realtime_priority(), apply_cpu_affinity()]
+    rt_notes = [apply_realtime_priority(), apply_cpu_affinity(), lock_memory()]
     dma_fd, dma_note = request_cpu_wakeup_latency()
     try:
         return _run_transport(node_class, args, ros, node_name, namespace, stop, holder, rt_notes + [dma_note])
