@@ -27,6 +27,7 @@ is warm-up and not counted. Plot: complementary CDF of the latency per configura
 import argparse
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -66,7 +67,8 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
     env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
     env.pop('CYCLONEDDS_URI', None)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
-    lat_file = os.path.join(tempfile.mkdtemp(prefix='bench_servo_loop_'), 'latency.npz')
+    out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_')
+    lat_file = os.path.join(out_dir, 'latency.npz')
     sim_env, other_env = dict(env), dict(env)
     if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
         cpus = sorted(os.sched_getaffinity(0))
@@ -101,7 +103,9 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
                      if 'not applied' in line or 'not requested' in line or 'not locked' in line)
     if errors or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written')
-    raw = dict(np.load(lat_file))
+    with np.load(lat_file) as archive:
+        raw = dict(archive)
+    shutil.rmtree(out_dir, ignore_errors=True)
     missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
     print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
     raw['notes'] = notes
