@@ -184,16 +184,21 @@ def test_cpu_list_errors_name_the_bad_part(text, word):
         parse_cpu_list(text)
 
 
-def _affinity_in_child(value):
+def _child_lines(variable, value, code):
+    """Run ``code`` in a fresh interpreter with ``variable=value``; its stdout lines."""
     import subprocess
     import sys
-    code = ('import os; from vsa_cubebot_control.transport.runner import apply_cpu_affinity; '
-            'note = apply_cpu_affinity(); print(sorted(os.sched_getaffinity(0))); print(note)')
-    env = dict(os.environ, VSA_CUBEBOT_CPU_AFFINITY=value)
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=30)
+    out = subprocess.run([sys.executable, '-c', code], env=dict(os.environ, **{variable: value}),
+                         capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
-    cpus, note = out.stdout.splitlines()
-    return eval(cpus), note      # noqa: S307 - our own child's print of a list of ints
+    return out.stdout.splitlines()
+
+
+def _affinity_in_child(value):
+    cpus, note = _child_lines('VSA_CUBEBOT_CPU_AFFINITY', value, (
+        'import os; from vsa_cubebot_control.transport.runner import apply_cpu_affinity; '
+        'note = apply_cpu_affinity(); print(" ".join(str(c) for c in sorted(os.sched_getaffinity(0)))); print(note)'))
+    return [int(c) for c in cpus.split()], note
 
 
 def test_cpu_affinity_pins_the_process():
@@ -210,14 +215,9 @@ def test_cpu_affinity_unavailable_cpu_is_named_and_nothing_changes():
 
 
 def _lock_in_child(value):
-    import subprocess
-    import sys
-    code = ('from vsa_cubebot_control.transport.runner import lock_memory; print(lock_memory()); '
-            "print([l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1])")
-    env = dict(os.environ, VSA_CUBEBOT_LOCK_MEMORY=value)
-    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=30)
-    assert out.returncode == 0, out.stderr
-    note, locked_kb = out.stdout.splitlines()
+    note, locked_kb = _child_lines('VSA_CUBEBOT_LOCK_MEMORY', value, (
+        'from vsa_cubebot_control.transport.runner import lock_memory; print(lock_memory()); '
+        "print([l for l in open('/proc/self/status') if l.startswith('VmLck')][0].split()[1])"))
     return note, int(locked_kb)
 
 
