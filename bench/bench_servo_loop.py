@@ -38,6 +38,8 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+from vsa_cubebot_control.transport import runner  # noqa: E402
 GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
 
@@ -47,7 +49,7 @@ PARTNERS = {
     'servo': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo', '--transport', 'dds'],
 }
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
-RT_ENV = {'VSA_CUBEBOT_RT_PRIORITY': '20', 'VSA_CUBEBOT_CPU_DMA_LATENCY_US': '0', 'VSA_CUBEBOT_LOCK_MEMORY': '1'}
+RT_ENV = {runner.RT_ENV_VAR: '20', runner.DMA_LATENCY_ENV_VAR: '0', runner.LOCK_MEMORY_ENV_VAR: '1'}
 MODE_COLORS = {'normal': 'tab:orange', 'rt': 'tab:blue', 'rt_pinned': 'tab:green'}
 MODE_TITLES = {
     'normal': 'normal (CFS), no pinning',
@@ -60,7 +62,7 @@ MODE_TITLES = {
 def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -> dict:
     """One closed loop (torque_arm_sim + ``partner``) over dds; the counters of the sim's latency file."""
     env = dict(os.environ)
-    for key in (*RT_ENV, 'VSA_CUBEBOT_CPU_AFFINITY'):
+    for key in runner.REAL_TIME_ENV_VARS:
         env.pop(key, None)
     if mode in ('rt', 'rt_pinned'):
         env.update(RT_ENV)
@@ -72,7 +74,7 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
     sim_env, other_env = dict(env), dict(env)
     if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
         cpus = sorted(os.sched_getaffinity(0))
-        sim_env['VSA_CUBEBOT_CPU_AFFINITY'], other_env['VSA_CUBEBOT_CPU_AFFINITY'] = str(cpus[0]), str(cpus[-1])
+        sim_env[runner.AFFINITY_ENV_VAR], other_env[runner.AFFINITY_ENV_VAR] = str(cpus[0]), str(cpus[-1])
     sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', 'dds',
                             '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
                            env=sim_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -99,8 +101,8 @@ def run_loop(partner: str, mode: str, args: argparse.Namespace, progress: str) -
             out, err = proc.communicate()
         if proc.returncode != 0:
             errors.append(f'{name} exited with {proc.returncode}: {err[-2000:]}')
-        notes.update(line.split(']: ', 1)[-1] for line in (out + err).splitlines()
-                     if 'not applied' in line or 'not requested' in line or 'not locked' in line)
+        notes.update(line.split(']: ', 1)[-1] for line in (out + err).splitlines()   # refusals name the variable
+                     if any(f']: {var}=' in line for var in runner.REAL_TIME_ENV_VARS))
     if errors or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written')
     with np.load(lat_file) as archive:

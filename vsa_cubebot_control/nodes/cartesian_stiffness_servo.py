@@ -248,13 +248,17 @@ class CartesianStiffnessServoNode:
         if self._q is None:
             return
         # joint_state trigger: the watchdog commands (the fallback) only while joint states have stopped
-        if self.trigger == 'timer' or time.monotonic() - self._last_state_mono > self._stale_timeout:
+        if not self._states_drive_the_loop():
             self._cycle()
+
+    def _states_drive_the_loop(self) -> bool:
+        """Trigger joint_state and the last joint state arrived within stale_timeout."""
+        return self.trigger == 'joint_state' and time.monotonic() - self._last_state_mono <= self._stale_timeout
 
     def _on_diagnostics_timer(self) -> None:
         # while joint states drive the loop, publish right after the next command (in the slack
         # before the following joint state), never between a joint state and its command
-        if self.trigger == 'joint_state' and time.monotonic() - self._last_state_mono <= self._stale_timeout:
+        if self._states_drive_the_loop():
             self._diagnostics_due = True
         else:
             self.publish_diagnostics()

@@ -159,6 +159,8 @@ def lock_memory() -> str:
 
 DMA_LATENCY_ENV_VAR = 'VSA_CUBEBOT_CPU_DMA_LATENCY_US'
 CPU_DMA_LATENCY_DEVICE = '/dev/cpu_dma_latency'
+#: every real-time option; a note that names one of them (``VAR='value': ...``) says it was not applied
+REAL_TIME_ENV_VARS = (RT_ENV_VAR, AFFINITY_ENV_VAR, LOCK_MEMORY_ENV_VAR, DMA_LATENCY_ENV_VAR)
 
 
 def request_cpu_wakeup_latency(device: str = CPU_DMA_LATENCY_DEVICE) -> Tuple[Optional[int], str]:
@@ -175,14 +177,13 @@ def request_cpu_wakeup_latency(device: str = CPU_DMA_LATENCY_DEVICE) -> Tuple[Op
             raise ValueError(f'{raw} outside 0..10000 us')
     except ValueError as exc:
         return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({exc})'
+    fd = None
     try:
         fd = os.open(device, os.O_WRONLY)
-    except OSError as exc:
-        return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({device}: {exc.strerror})'
-    try:
         os.write(fd, struct.pack('i', microseconds))
     except OSError as exc:
-        os.close(fd)
+        if fd is not None:
+            os.close(fd)
         return None, f'{DMA_LATENCY_ENV_VAR}={raw!r}: wake-up latency not requested ({device}: {exc.strerror})'
     return fd, f'holding {device} at {microseconds} us (CPU idle states with a longer wake-up are off)'
 
