@@ -180,3 +180,44 @@ def test_unencodable_values_raise_like_cyclonedds():
         msg.serialize()
     with pytest.raises(type(theirs.value)):
         fc.encode_joint_state(msg)
+
+
+def _random_marker(rng):
+    def text():
+        return ''.join(rng.choice(list('abz/_ é')) for _ in range(int(rng.integers(0, 9))))
+
+    def f():
+        return float(rng.uniform(-1e3, 1e3))
+    return m.Marker(
+        header=m.Header(stamp=m.Time(sec=int(rng.integers(-5, 10**6)), nanosec=int(rng.integers(0, 10**9))),
+                        frame_id=text()),
+        ns=text(), id=int(rng.integers(-100, 100)), type=int(rng.integers(0, 13)), action=int(rng.choice([0, 2, 3])),
+        pose=m.Pose(position=m.Point(x=f(), y=f(), z=f()), orientation=m.Quaternion(x=f(), y=f(), z=f(), w=f())),
+        scale=m.Vector3(x=f(), y=f(), z=f()), color=m.ColorRGBA(r=0.25, g=float(rng.random()), b=0.5, a=1.0),
+        lifetime=m.Duration(sec=int(rng.integers(0, 9)), nanosec=int(rng.integers(0, 10**9))),
+        frame_locked=bool(rng.random() < 0.5),
+        points=[m.Point(x=f(), y=f(), z=f()) for _ in range(int(rng.integers(0, 6)))],
+        colors=[m.ColorRGBA(r=float(rng.random()), g=0.0, b=1.0, a=0.5) for _ in range(int(rng.integers(0, 3)))],
+        texture_resource=text(),
+        texture=m.CompressedImage(header=m.Header(frame_id=text()), format=text(),
+                                  data=[int(v) for v in rng.integers(0, 256, int(rng.integers(0, 7)))]),
+        uv_coordinates=[m.UVCoordinate(u=float(rng.random()), v=0.5) for _ in range(int(rng.integers(0, 3)))],
+        text=text(), mesh_resource=text(),
+        mesh_file=m.MeshFile(filename=text(), data=[int(v) for v in rng.integers(0, 256, int(rng.integers(0, 5)))]),
+        mesh_use_embedded_materials=bool(rng.random() < 0.5))
+
+
+def test_marker_array_bytes_equal_cyclonedds_and_decode_in_rosbags():
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        msg = m.MarkerArray(markers=[_random_marker(rng) for _ in range(int(rng.integers(0, 5)))])
+        ours = fc.encode_marker_array(msg)
+        assert ours == msg.serialize()
+        back = TS.deserialize_cdr(ours, 'visualization_msgs/msg/MarkerArray')
+        assert [(x.ns, x.id, x.text, len(x.points)) for x in back.markers] == [
+            (x.ns, x.id, x.text, len(x.points)) for x in msg.markers]
+        for x, y in zip(back.markers, msg.markers):
+            assert [(p.x, p.y, p.z) for p in x.points] == [(p.x, p.y, p.z) for p in y.points]
+            assert x.mesh_use_embedded_materials == y.mesh_use_embedded_materials
+            assert list(x.mesh_file.data) == list(y.mesh_file.data)
+    assert fc.ENCODERS[m.MarkerArray] is fc.encode_marker_array

@@ -13,10 +13,13 @@ on sim time; in a bag logged on the system clock that holds ``/clock``, each log
 sim time through the recorded ``/clock`` messages (linear between them); else the log time.
 :attr:`ExportResult.time_source` says which.
 
-Speed: when every message of a topic has the same length and the same variable-length parts
-(sequence lengths, strings), the field offsets of the first message hold for all and numpy
-slices the columns out of one (N, L) byte array; otherwise each message is walked. Numbers are
-formatted by :mod:`.csv_format`. Damaged bags export what can be read; the read report
+Speed: the reader slices chunks of equal-length messages straight into an (N, L) byte array
+(:meth:`~.reader.BagReader.collect_rows`). When every message of a topic has the same length and
+the same variable-length parts (sequence lengths, strings), the field offsets of the first
+message hold for all and numpy slices the columns out of that array, ``BLOCK_ROWS`` rows at a
+time; otherwise (or with ``fast=False``) each message is walked. Both paths format numbers with
+:mod:`.csv_format`, whose text of a value depends on the value alone, so they write the same
+bytes. Damaged bags export what can be read; the read report
 (:class:`~.loss.ReadReport`) says what was lost. Each file is written to a temporary name and
 renamed.
 """
@@ -24,7 +27,7 @@ renamed.
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -153,45 +156,85 @@ def _header(topic: str, ros_type: str, paths: Sequence[str], units: Mapping[str,
     return (','.join(names) + '\n').encode('utf-8')
 
 
-def _fast_columns(ros_type: str, datas: Sequence[bytes]) -> Optional[Tuple[List[str], List[cf.Cell]]]:
-    """Columns by numpy slicing when the first message's layout holds for all, else None."""
-    n = len(datas)
-    first = datas[0]
-    if len(set(map(len, datas))) != 1:
-        return None
+#: rows formatted at a time on the fast path (bounds memory and keeps a block's bytes in cache)
+BLOCK_ROWS = 16384
+
+
+def _fast_layout(ros_type: str, datas: Union[np.ndarray, Sequence[bytes]]
+                 ) -> Optional[Tuple[List[Leaf], np.ndarray]]:
+    """(leaves, (n, L) uint8 payloads) when the first message's layout holds for every message
+    (same length, same sequence lengths and strings), else None. ``datas``: an (n, L) uint8
+    array or a list of bytes."""
+    if isinstance(datas, np.ndarray):
+        arr = datas
+    else:
+        if len(set(map(len, datas))) != 1:
+            return None
+        arr = np.frombuffer(b''.join(datas), dtype=np.uint8).reshape(len(datas), len(datas[0]))
     try:
-        leaves, spans, _ = flatten(ros_type, first)
+        leaves, spans, _ = flatten(ros_type, arr[0].tobytes())
     except (struct.error, IndexError, ValueError, KeyError):
         return None
-    arr = np.frombuffer(b''.join(datas), dtype=np.uint8).reshape(n, len(first))
-    for offset, length in spans:  # sequence lengths and strings: the same in every message
-        block = arr[:, offset:offset + length]
-        if not np.array_equal(block, np.broadcast_to(block[0], block.shape)):
+    merged: List[List[int]] = []     # adjacent spans as one range: one comparison each
+    for offset, length in sorted(spans):
+        if merged and offset <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], offset + length)
+        else:
+            merged.append([offset, offset + length])
+    for a, b in merged:
+        if not (arr[:, a:b] == arr[0, a:b]).all():
             return None
-    paths, cells = [], []
+    return leaves, arr
+
+
+def _runs(leaves: Sequence[Leaf]) -> List[Tuple[str, int, int, List[Leaf]]]:
+    """Leaves grouped into runs of one kind at consecutive offsets (a fixed array or a sequence of
+    numbers is one run): (kind, first offset, count, leaves)."""
+    runs: List[Tuple[str, int, int, List[Leaf]]] = []
     for leaf in leaves:
-        paths.append(leaf.path)
-        if leaf.kind == 'string':
-            cells.append(cf.constant_cell(leaf.text, n))
-        elif leaf.kind == 'time':
-            sec = arr[:, leaf.offset:leaf.offset + 4].copy().view('<i4').reshape(n).astype(np.int64)
-            nsec = arr[:, leaf.offset + 4:leaf.offset + 8].copy().view('<u4').reshape(n).astype(np.int64)
+        if leaf.kind not in ('string', 'time') and runs and runs[-1][0] == leaf.kind:
+            kind, start, count, members = runs[-1]
+            if start + count * np.dtype(kind).itemsize == leaf.offset:
+                runs[-1] = (kind, start, count + 1, members + [leaf])
+                continue
+        runs.append((leaf.kind, leaf.offset, 1, [leaf]))
+    return runs
+
+
+def _fast_cells(leaves: Sequence[Leaf], arr: np.ndarray) -> List[cf.Cell]:
+    """The cells of the leaves' columns of (m, L) payload rows ``arr``; a run of k numbers that
+    all vary is formatted as one column of m * k values, its cell holding the k columns and the
+    commas between them."""
+    m = arr.shape[0]
+    cells = []
+    for kind, offset, count, members in _runs(leaves):
+        if kind == 'string':
+            cells.append(cf.constant_cell(members[0].text, m))
+        elif kind == 'time':
+            stamp = np.ascontiguousarray(arr[:, offset:offset + 8])
+            sec = stamp[:, :4].copy().view('<i4').reshape(m).astype(np.int64)
+            nsec = stamp[:, 4:].copy().view('<u4').reshape(m).astype(np.int64)
             cells.append(cf.time_cell(sec * 1_000_000_000 + nsec))
         else:
-            size = np.dtype(leaf.kind).itemsize
-            col = arr[:, leaf.offset:leaf.offset + size].copy().view(leaf.kind).reshape(n)
-            cells.append(cf.number_cell(col))
-    return paths, cells
+            size = np.dtype(kind).itemsize
+            values = np.ascontiguousarray(arr[:, offset:offset + count * size]).view(kind).reshape(m, count)
+            if count > 1 and m > 1 and not (values == values[0]).all(axis=0).any():
+                cells.append(cf.joined_cells(cf.number_cell(values.reshape(-1)), m, count))
+            else:
+                cells.extend(cf.number_cell(values[:, j]) for j in range(count))
+    return cells
 
 
 def _slow_columns(ros_type: str, datas: Sequence[bytes], problems: List[str]
                   ) -> Tuple[List[str], List[cf.Cell], np.ndarray]:
     """Columns by walking each message (varying layouts); the union of fields in first-seen
-    order, empty where a message lacks one; also the mask of messages that decoded."""
-    order: Dict[str, int] = {}
-    rows: List[Dict[str, str]] = []
+    order, empty where a message lacks one; also the mask of messages that decoded. Each
+    column's values are formatted together by :mod:`.csv_format` (a value prints as it does on
+    the fast path)."""
+    columns: Dict[str, Tuple[str, List[int], list]] = {}   # path -> (kind, rows, values)
     ok = np.ones(len(datas), dtype=bool)
-    bad = 0
+    bad = row = 0
+    u32 = struct.Struct('<iI').unpack_from
     for k, data in enumerate(datas):
         try:
             leaves, _, _ = flatten(ros_type, data)
@@ -199,30 +242,33 @@ def _slow_columns(ros_type: str, datas: Sequence[bytes], problems: List[str]
             ok[k] = False
             bad += 1
             continue
-        row = {}
         for leaf in leaves:
-            order.setdefault(leaf.path, len(order))
+            column = columns.get(leaf.path)
+            if column is None:
+                column = columns[leaf.path] = (leaf.kind, [], [])
+            column[1].append(row)
             if leaf.kind == 'string':
-                row[leaf.path] = leaf.text
+                column[2].append(leaf.text)
             elif leaf.kind == 'time':
-                sec, nsec = struct.unpack_from('<iI', data, leaf.offset)
-                row[leaf.path] = _seconds_text(sec * 1_000_000_000 + nsec)
+                sec, nsec = u32(data, leaf.offset)
+                column[2].append(sec * 1_000_000_000 + nsec)
             else:
-                value = np.frombuffer(data, dtype=leaf.kind, count=1, offset=leaf.offset)[0]
-                row[leaf.path] = cf.format_number(value)
-        rows.append(row)
+                column[2].append(np.frombuffer(data, dtype=leaf.kind, count=1, offset=leaf.offset)[0])
+        row += 1
     if bad:
         problems.append(f'{bad} malformed message(s) skipped (the CDR does not decode as {ros_type})')
-    paths = sorted(order, key=order.get)
-    cells = [cf.text_cell([r.get(path, '') for r in rows]) for path in paths]
-    return paths, cells, ok
-
-
-def _seconds_text(ns: int) -> str:
-    sign = '-' if ns < 0 else ''
-    sec, rem = divmod(abs(ns), 1_000_000_000)
-    frac = f'{rem:09d}'.rstrip('0')
-    return f'{sign}{sec}' + (f'.{frac}' if frac else '')
+    cells = []
+    for kind, rows, values in columns.values():
+        if kind == 'string':
+            cell = cf.text_cell(values)
+        elif kind == 'time':
+            cell = cf.time_cell(np.array(values, dtype=np.int64))
+        else:
+            cell = cf.number_cell(np.array(values, dtype=kind))
+        full = np.full((row, cell.shape[1]), cf.PAD, dtype=np.uint8)   # empty where a message lacks the field
+        full[rows] = cell
+        cells.append(full)
+    return list(columns), cells, ok
 
 
 def _is_time_path(ros_type: str, path: str) -> bool:
@@ -249,10 +295,12 @@ def _sim_time_ns(log_ns: np.ndarray, clock: Optional[Tuple[np.ndarray, np.ndarra
 
 def export_csv(path: Any, out_dir: Any, *, topics: Optional[Sequence[str]] = None,
                start_s: Optional[float] = None, end_s: Optional[float] = None,
-               units: Optional[Mapping[str, Mapping[str, str]]] = None, progress=None) -> ExportResult:
+               units: Optional[Mapping[str, Mapping[str, str]]] = None, progress=None,
+               fast: bool = True) -> ExportResult:
     """Write one CSV per topic of the bag at ``path`` into ``out_dir`` (created); see module
     docstring. ``topics``: names or regexes (None = all); ``start_s``/``end_s``: window in s
-    from the bag's first message. :class:`InputError` for a bad window, topic or directory."""
+    from the bag's first message; ``fast=False`` walks every message (the general path, which
+    writes the same bytes). :class:`InputError` for a bad window, topic or directory."""
     check_window(start_s, end_s)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
@@ -264,7 +312,7 @@ def export_csv(path: Any, out_dir: Any, *, topics: Optional[Sequence[str]] = Non
     skipped = {t: f'unknown type {info[t].ros_type}' for t in chosen if info[t].ros_type not in known}
     wanted = [t for t in chosen if t not in skipped]
     needed = set(wanted) | ({'/clock'} if '/clock' in info else set())
-    series = reader.collect(needed)
+    series = reader.collect_rows(needed)
     report = reader.report
     first_ns = report.first_time_ns or 0
     lo = None if start_s is None else first_ns + int(start_s * 1e9)
@@ -274,12 +322,12 @@ def export_csv(path: Any, out_dir: Any, *, topics: Optional[Sequence[str]] = Non
     time_source = {'sim': 'log time (sim time: recorded with use_sim_time)',
                    'ros': 'log time (ROS time)', 'system': 'log time (system clock)',
                    'unknown': 'log time'}[clock_kind]
-    if clock_kind == 'system' and series.get('/clock', ([], []))[0]:
+    if clock_kind == 'system' and len(series.get('/clock', ([], []))[0]):
         times, datas = series['/clock']
         values = []
         for data in datas:
             try:
-                sec, nsec = struct.unpack_from('<iI', data, _ENC)
+                sec, nsec = struct.unpack_from('<iI', bytes(data[_ENC:_ENC + 8]))
                 values.append(sec * 1_000_000_000 + nsec)
             except struct.error:
                 values.append(np.nan)
@@ -302,29 +350,36 @@ def export_csv(path: Any, out_dir: Any, *, topics: Optional[Sequence[str]] = Non
             if hi is not None:
                 inside &= log_ns <= hi
             log_ns = log_ns[inside]
-            datas = [d for d, keep in zip(datas, inside) if keep]
+            datas = datas[inside] if isinstance(datas, np.ndarray) else [d for d, keep in zip(datas, inside) if keep]
         file = out / (topic.strip('/').replace('/', '__') + '.csv')
         entry = TopicExport(topic, str(file), len(datas), 0, True)
         exports.append(entry)
-        if not datas:
+        if not len(datas):
             entry.problems.append('no readable message')
             continue
         ros_type = info[topic].ros_type
-        fast = _fast_columns(ros_type, datas)
-        if fast is not None:
-            paths, cells = fast
+        layout = _fast_layout(ros_type, datas) if fast else None
+        if layout is not None:
+            leaves, arr = layout
+            paths = [leaf.path for leaf in leaves]
+            sim_ns = _sim_time_ns(log_ns, clock_map)
+            blocks = ([cf.time_cell(sim_ns[lo:lo + BLOCK_ROWS])] + _fast_cells(leaves, arr[lo:lo + BLOCK_ROWS])
+                      for lo in range(0, len(arr), BLOCK_ROWS))
         else:
             entry.fast = False
+            if isinstance(datas, np.ndarray):
+                datas = [row.tobytes() for row in datas]
             paths, cells, ok = _slow_columns(ros_type, datas, entry.problems)
             log_ns = log_ns[ok]
             entry.messages = int(ok.sum())
+            blocks = iter([[cf.time_cell(_sim_time_ns(log_ns, clock_map))] + cells])
         entry.columns = len(paths) + 1
-        cells = [cf.time_cell(_sim_time_ns(log_ns, clock_map))] + cells
         def write(tmp: str, header: bytes = _header(topic, ros_type, paths, (units or {}).get(topic, {})),
-                  cells: list = cells) -> None:
+                  blocks=blocks) -> None:
             with open(tmp, 'wb') as fh:
                 fh.write(header)
-                cf.write_rows(fh, cells)
+                for cells in blocks:
+                    cf.write_rows(fh, cells)
         atomic_output(file, write)
         if progress is not None:
             progress(entry)

@@ -25,6 +25,7 @@ import zlib
 from pathlib import Path
 from typing import Any, Dict, Iterable, Iterator, List, NamedTuple, Optional, Set, Tuple, Union
 
+import numpy as np
 from mcap.records import Channel, ChunkIndex, Schema, Statistics
 
 from ..errors import BagError
@@ -48,6 +49,16 @@ class BagMessage(NamedTuple):
     publish_time_ns: int
     data: bytes
     sequence: int
+
+
+class MessageBlock(NamedTuple):
+    """The messages of one chunk whose records are all messages of one channel with one length:
+    ``log_ns`` (m,) int64, ``data`` (m, L) uint8, row k = message k's CDR payload."""
+
+    topic: str
+    ros_type: str
+    log_ns: np.ndarray
+    data: np.ndarray
 
 
 class BagReader:
@@ -121,12 +132,50 @@ class BagReader:
                     datas.append(data)
         return out
 
-    def _batches(self, wanted: Optional[Set[str]]) -> Iterator[list]:
+    def collect_rows(self, topics: Iterable[str]) -> Dict[str, Tuple[np.ndarray, Union[np.ndarray, List[bytes]]]]:
+        """Bulk read as arrays: topic -> (log times ns (n,) int64, payloads), the payloads an
+        (n, L) uint8 array when every message of the topic has the same length L, else a list of
+        bytes; in file order, :attr:`report` filled as by :meth:`messages`. A chunk that holds
+        only equal-length messages of one channel (a recorder's steady stream) is sliced with
+        numpy instead of walked record by record."""
+        wanted = set(topics)
+        parts: Dict[str, list] = {t: [] for t in wanted}
+        for batch in self._batches(wanted, blocks=True):
+            loose: Dict[str, Tuple[List[int], List[bytes]]] = {}
+            for item in batch:
+                if isinstance(item, MessageBlock):
+                    parts[item.topic].append((item.log_ns, item.data))
+                else:
+                    if item[0] not in loose:
+                        loose[item[0]] = ([], [])
+                        parts[item[0]].append(loose[item[0]])
+                    loose[item[0]][0].append(item[2])
+                    loose[item[0]][1].append(item[4])
+        out = {}
+        for topic, pieces in parts.items():
+            times = np.concatenate([np.asarray(t, dtype=np.int64) for t, _ in pieces]) if pieces \
+                else np.zeros(0, dtype=np.int64)
+            lengths = set()
+            for _, d in pieces:
+                lengths.update([d.shape[1]] if isinstance(d, np.ndarray) else map(len, d))
+            if len(lengths) == 1:
+                width = lengths.pop()
+                out[topic] = (times, np.concatenate([
+                    d if isinstance(d, np.ndarray) else np.frombuffer(b''.join(d), np.uint8).reshape(len(d), width)
+                    for _, d in pieces]))
+            else:
+                out[topic] = (times, [x for _, d in pieces for x in (
+                    [row.tobytes() for row in d] if isinstance(d, np.ndarray) else d)])
+        return out
+
+    def _batches(self, wanted: Optional[Set[str]], blocks: bool = False) -> Iterator[list]:
         """Record batches of every file in order, resetting and filling :attr:`report`;
-        ``wanted``: topics to keep (None = all)."""
+        ``wanted``: topics to keep (None = all); ``blocks``: a batch may hold a
+        :class:`MessageBlock` in place of its messages."""
         self.report = report = ReadReport()
         for path in self.files:
             pf = _McapFile(path)
+            pf.blocks = blocks
             try:
                 yield from pf.records(report, wanted)
             finally:
@@ -165,6 +214,7 @@ class _McapFile:
         self.used: Set[int] = set()      # channel ids of messages read
         self._seen_records = 0  # message records and their bytes in the chunks read so far
         self._seen_bytes = 0
+        self.blocks = False      # whether _chunk_messages may give a MessageBlock (see _uniform_chunk)
 
     def close(self) -> None:
         try:
@@ -257,6 +307,8 @@ class _McapFile:
         """Append the wanted messages of decompressed chunk records to ``out`` and count them in
         ``stats`` (committed to the report by :meth:`_commit` once the chunk is known good). On
         damage the exception propagates with ``stats`` describing what was parsed before it."""
+        if self.blocks and self._uniform_chunk(raw, wanted, stats, out):
+            return
         pos, n = 0, len(raw)
         rec_unpack, msg_unpack = RECORD.unpack_from, MESSAGE.unpack_from
         data_at = MESSAGE_DATA_OFFSET
@@ -307,6 +359,38 @@ class _McapFile:
             stats.read += read
             stats.skipped += skipped
             stats.min_time_ns, stats.max_time_ns = tmin, tmax
+
+    def _uniform_chunk(self, raw, wanted: Optional[Set[str]], stats: ChunkStats, out: list) -> bool:
+        """:meth:`_chunk_messages` for a chunk of equal-length message records of one known
+        channel, in numpy: appends one :class:`MessageBlock`, counts as the record walk does, and
+        returns True; False (nothing done) for any other chunk."""
+        n = len(raw)
+        if n < 9 + MESSAGE.size:
+            return False
+        op, length = RECORD.unpack_from(raw, 0)
+        size = 9 + length
+        if op != OP_MESSAGE or length < MESSAGE.size or n % size:
+            return False
+        (cid,) = struct.unpack_from('<H', raw, 9)
+        hit = self._resolved.get(cid) or self._resolve(cid)
+        if hit is None:
+            return False
+        m = n // size
+        rec = np.frombuffer(raw if isinstance(raw, bytes) else bytes(raw), dtype=np.uint8).reshape(m, size)
+        head = rec[:, :11]                   # opcode, record length, channel id
+        if not (head == head[0]).all():
+            return False
+        log_ns = rec[:, 15:23].copy().view('<u8').reshape(m).astype(np.int64)
+        stats.records += m
+        stats.record_bytes += n
+        stats.last_time_ns = int(log_ns[-1])
+        stats.end_pos = n
+        stats.read += m
+        stats.min_time_ns = min(stats.min_time_ns, int(log_ns.min()))
+        stats.max_time_ns = max(stats.max_time_ns, int(log_ns.max()))
+        if wanted is None or hit[0] in wanted:
+            out.append(MessageBlock(hit[0], hit[1], log_ns, rec[:, 9 + MESSAGE_DATA_OFFSET:]))
+        return True
 
     def _commit(self, report: ReadReport, stats: ChunkStats) -> None:
         """Count a chunk's messages (see :meth:`_chunk_messages`)."""

@@ -41,7 +41,10 @@ from dataclasses import dataclass, field
 from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv   # Cholesky solve of the 4x4 Newton system, one call
+
+_dposv = None   # scipy.linalg.lapack.dposv (Cholesky solve of the Newton system), imported by the first
+#               VsaArmSim: importing scipy.linalg costs ~0.5 s, which the modules that only read this
+#               module's parameter classes (the marker node, the bridge) need not pay
 
 from ..arm.dh import DHChain
 from ..arm.gravity import DEFAULT_GRAVITY, LinkInertia, build_dynamic_model
@@ -175,6 +178,9 @@ class VsaArmSim:
                  surface: Optional[HeightMap], plane: PlaneFrame = PlaneFrame(),
                  params: ArmSimParams = ArmSimParams()):
         import pinocchio as pin
+        global _dposv
+        if _dposv is None:
+            from scipy.linalg.lapack import dposv as _dposv
 
         self._pin = pin
         self.chain = chain

@@ -1,5 +1,7 @@
 """Fixed-layout XCDR1 codec for the messages of the 1 kHz servo loop: JointState and Float64MultiArray
-(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics).
+(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics), and the
+visualisation's MarkerArray (encode: ~20 ms per live marker message through the generic code,
+a fraction of a millisecond here).
 
 cyclonedds-python (de)serialises through its generic IDL machinery: ~35 us to decode a 7-joint
 ``sensor_msgs/JointState`` and ~15 us to encode a ``std_msgs/Float64MultiArray`` on this team's
@@ -17,8 +19,8 @@ agreement with cyclonedds and rosbags is tested on random messages (test/test_tr
 import struct
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from .messages import (Float64MultiArray, Header, JointState, MultiArrayDimension, MultiArrayLayout, PoseStamped,
-                       Time, WrenchStamped)
+from .messages import (Float64MultiArray, Header, JointState, MarkerArray, MultiArrayDimension, MultiArrayLayout,
+                       PoseStamped, Time, WrenchStamped)
 
 _LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
@@ -146,6 +148,94 @@ def encode_wrench_stamped(msg: WrenchStamped) -> bytes:
         return msg.serialize()
 
 
+class _Writer:
+    """XCDR1 little-endian payload under construction (alignment counted from the end of the
+    4-byte encapsulation header)."""
+
+    __slots__ = ('buf',)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(_LE_HEADER)
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += _ZEROS[:pad]
+
+    def pack(self, fmt: struct.Struct, align: int, *values: Any) -> None:
+        self.align(align)
+        self.buf += fmt.pack(*values)
+
+    def string(self, text: str) -> None:
+        raw = text.encode('utf-8')
+        self.align(4)
+        self.buf += _U32.pack(len(raw) + 1)
+        self.buf += raw
+        self.buf += b'\x00'
+
+    def octets(self, data: Any) -> None:
+        self.align(4)
+        self.buf += _U32.pack(len(data))
+        self.buf += bytes(data)
+
+    def header(self, header: Header) -> None:
+        self.pack(_TIME, 4, header.stamp.sec, header.stamp.nanosec)
+        self.string(header.frame_id)
+
+
+_MARKER_HEAD = struct.Struct('<3i')        # id, type, action
+_F64X7 = struct.Struct('<7d')              # pose: position, orientation
+_F64X3 = struct.Struct('<3d')
+_F32X4 = struct.Struct('<4f')              # ColorRGBA
+_F32X2 = struct.Struct('<2f')              # UVCoordinate
+_BOOL = struct.Struct('<?')
+
+
+def _marker(w: _Writer, m: Any) -> None:
+    w.header(m.header)
+    w.string(m.ns)
+    w.pack(_MARKER_HEAD, 4, m.id, m.type, m.action)
+    p, o = m.pose.position, m.pose.orientation
+    w.pack(_F64X7, 8, p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+    w.pack(_F64X3, 8, m.scale.x, m.scale.y, m.scale.z)
+    c = m.color
+    w.pack(_F32X4, 4, c.r, c.g, c.b, c.a)
+    w.pack(_TIME, 4, m.lifetime.sec, m.lifetime.nanosec)
+    w.pack(_BOOL, 1, m.frame_locked)
+    w.pack(_U32, 4, len(m.points))
+    if m.points:
+        w.align(8)
+        w.buf += _f64(3 * len(m.points)).pack(*[v for q in m.points for v in (q.x, q.y, q.z)])
+    w.pack(_U32, 4, len(m.colors))
+    if m.colors:
+        w.buf += struct.pack(f'<{4 * len(m.colors)}f', *[v for q in m.colors for v in (q.r, q.g, q.b, q.a)])
+    w.string(m.texture_resource)
+    w.header(m.texture.header)
+    w.string(m.texture.format)
+    w.octets(m.texture.data)
+    w.pack(_U32, 4, len(m.uv_coordinates))
+    if m.uv_coordinates:
+        w.buf += struct.pack(f'<{2 * len(m.uv_coordinates)}f', *[v for q in m.uv_coordinates for v in (q.u, q.v)])
+    w.string(m.text)
+    w.string(m.mesh_resource)
+    w.string(m.mesh_file.filename)
+    w.octets(m.mesh_file.data)
+    w.pack(_BOOL, 1, m.mesh_use_embedded_materials)
+
+
+def encode_marker_array(msg: MarkerArray) -> bytes:
+    """XCDR1 bytes of a MarkerArray, identical to ``msg.serialize()`` (which the visualisation
+    nodes' live markers would spend ~20 ms in)."""
+    try:
+        w = _Writer()
+        w.pack(_U32, 4, len(msg.markers))
+        for m in msg.markers:
+            _marker(w, m)
+        return bytes(w.buf)
+    except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError, OverflowError):
+        return msg.serialize()
+
+
 class _Malformed(Exception):
     """The buffer is not the plain layout: let the generic decoder handle (and report) it."""
 
@@ -241,6 +331,7 @@ def decode_float64_multi_array(data: bytes) -> Float64MultiArray:
 
 ENCODERS: Dict[type, Callable[[Any], bytes]] = {JointState: encode_joint_state,
                                                  Float64MultiArray: encode_float64_multi_array,
-                                                 PoseStamped: encode_pose_stamped, WrenchStamped: encode_wrench_stamped}
+                                                 PoseStamped: encode_pose_stamped, WrenchStamped: encode_wrench_stamped,
+                                                 MarkerArray: encode_marker_array}
 DECODERS: Dict[type, Callable[[bytes], Any]] = {JointState: decode_joint_state,
                                                  Float64MultiArray: decode_float64_multi_array}
