@@ -73,5 +73,6 @@ drawing_markers:
     # placed as vsa_cube_sim places it: give both the same reference_height_mm (default: the one of
     # config/vsa_cube_sim.yaml); the demo passes its value to both.
     publish_rate_hz: 20.0           # live markers per second of sim time
+    stiffness_rate_hz: 5.0          # of those, live stiffness ellipsoids per second of sim time
     ellipsoid_points: 12            # planned / desired stiffness ellipsoids along the circle
     ellipsoid_scale_mm: 1.0         # ellipsoid semi-axis = this x sqrt(stiffness eigenvalue in N/m)

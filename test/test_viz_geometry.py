@@ -99,3 +99,13 @@ def test_joint_state_and_stamped_message_readers():
     from vsa_cubebot_control.errors import BagError
     with pytest.raises(BagError):
         extract.joint_state_message(m.serialize(js)[:30])
+
+
+def test_point_circle_error_equals_the_array_version():
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(40, 3))
+    c, r, R = geometry.circle_of_path(np.column_stack([np.cos(np.linspace(0, 6, 40)), np.sin(np.linspace(0, 6, 40)),
+                                                       np.zeros(40)]) @ np.linalg.qr(rng.normal(size=(3, 3)))[0] + 0.3)
+    one = geometry.PointCircleError(c, r, R)
+    assert np.abs(np.array([one(list(p)) for p in pts]) - geometry.circle_error(pts, c, r, R)).max() < 1e-15
+    assert one(list(c)) == pytest.approx(tuple(geometry.circle_error(c, c, r, R)), abs=1e-15)  # the centre: rho = 0

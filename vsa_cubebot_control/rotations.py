@@ -43,6 +43,28 @@ def matrix_from_wxyz(q) -> np.ndarray:
     return _quaternion(w, x, y, z, 'wxyz').toRotationMatrix()
 
 
+def matrices_from_xyzw(q) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4) ``(x, y, z, w)`` (normalised first), the
+    matrices :func:`matrix_from_wxyz` gives one by one, in one numpy pass."""
+    q = np.asarray(q, dtype=float).reshape(-1, 4)
+    norm = np.linalg.norm(q, axis=1)
+    bad = ~(np.isfinite(norm) & (norm > 0))
+    if bad.any():
+        raise InputError('quaternion', q[np.argmax(bad)].tolist(), 'a finite non-zero quaternion (x, y, z, w)')
+    x, y, z, w = (q / norm[:, None]).T
+    R = np.empty((q.shape[0], 3, 3))
+    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    R[:, 0, 1] = 2 * (x * y - z * w)
+    R[:, 0, 2] = 2 * (x * z + y * w)
+    R[:, 1, 0] = 2 * (x * y + z * w)
+    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    R[:, 1, 2] = 2 * (y * z - x * w)
+    R[:, 2, 0] = 2 * (x * z - y * w)
+    R[:, 2, 1] = 2 * (y * z + x * w)
+    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
 def multiply_wxyz(a, b) -> np.ndarray:
     """Hamilton product ``a * b`` of quaternions ``(w, x, y, z)`` (not normalised)."""
     p = pin.Quaternion(*(float(v) for v in a)) * pin.Quaternion(*(float(v) for v in b))

@@ -137,6 +137,38 @@ def joint_state_message(data: bytes) -> Tuple[int, List[str], List[float]]:
     return sec * 1_000_000_000 + nsec, names, positions
 
 
+def tf_message(data: bytes) -> List[Tuple[int, str, str, Tuple[float, ...]]]:
+    """The transforms of one tf2_msgs/TFMessage straight from its CDR bytes: (stamp ns, parent
+    frame, child frame, (x, y, z, qx, qy, qz, qw)) each; :class:`BagError` if the bytes do not fit."""
+    out = []
+    try:
+        (n,) = _U32.unpack_from(data, _ENC)
+        if n > len(data):
+            raise struct.error('count beyond message')
+        pos = 4
+        for _ in range(n):
+            pos = _align(pos, 4)
+            sec, nsec = struct.unpack_from('<iI', data, _ENC + pos)
+            pos += 8
+            names = []
+            for _ in range(2):
+                pos = _align(pos, 4)
+                (length,) = _U32.unpack_from(data, _ENC + pos)
+                if length < 1 or _ENC + pos + 4 + length > len(data):
+                    raise struct.error('string beyond message')
+                names.append(bytes(data[_ENC + pos + 4:_ENC + pos + 3 + length]).decode('utf-8', 'replace'))
+                pos += 4 + length
+            pos = _align(pos, 8)
+            out.append((sec * 1_000_000_000 + nsec, names[0], names[1], _SEVEN_F64.unpack_from(data, _ENC + pos)))
+            pos += 56
+    except struct.error:
+        raise BagError('TF message too short for its fields') from None
+    return out
+
+
+_SEVEN_F64 = struct.Struct('<7d')
+
+
 def stamped_message(data: bytes, count: int) -> Tuple[int, Tuple[float, ...]]:
     """(stamp ns, the ``count`` float64 fields after the Header) of one stamped message."""
     try:

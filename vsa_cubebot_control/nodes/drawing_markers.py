@@ -20,7 +20,9 @@ Publishes
   sent when sim time restarts, e.g. a new trial),
   ``contact_force`` id 0 (ARROW at the pen tip, ``force_scale_mm_per_n``; DELETE without contact),
   ``live_stiffness`` id 0 (the achieved K_x at the pen now, K_q from the measured shaft and motor
-  angles through the modules' elastic model);
+  angles through the modules' elastic model; in every live message closest to ``stiffness_rate_hz``
+  per second of sim time, default 5: the stiffness changes slowly and its Jacobian and eigen
+  decomposition are the costliest part of a live message);
 - ``/drawing_markers/tracking_error`` (geometry_msgs/Vector3Stamped, ``QoS.STREAM``, one per pen
   tip, frame ``drawing_plane``): the pen tip's offset from the planned circle, x/y in-plane, z height.
 
@@ -86,6 +88,8 @@ class DrawingMarkers:
                     read_only=True)
         self.surface = make_surface(world.surface, float(ref_mm) * 1e-3)
         self.rate = dp('publish_rate_hz', 20.0, description='live markers per second of sim time', read_only=True)
+        self.stiffness_rate = dp('stiffness_rate_hz', 5.0, description='live stiffness ellipsoids per second of sim '
+                                 'time (at most publish_rate_hz)', read_only=True)
         self.points = dp('ellipsoid_points', 12, description='ellipsoids along the plan', read_only=True)
         self.scale = dp('ellipsoid_scale_mm', 1.0, description='ellipsoid semi-axis of a 1 N/m direction (mm)',
                         read_only=True) * 1e-3
@@ -93,12 +97,17 @@ class DrawingMarkers:
                               read_only=True) * 1e-3
         self.half = dp('surface_half_size_mm', 75.0, description='surface marker half width (mm)', read_only=True) * 1e-3
         self.cells = dp('surface_cells', 24, description='surface grid cells per side', read_only=True)
-        for name, v, ok in (('publish_rate_hz', self.rate, self.rate > 0), ('ellipsoid_points', self.points, self.points >= 1),
+        for name, v, ok in (('publish_rate_hz', self.rate, self.rate > 0),
+                            ('stiffness_rate_hz', self.stiffness_rate, self.stiffness_rate > 0),
+                            ('ellipsoid_points', self.points, self.points >= 1),
                             ('ellipsoid_scale_mm', self.scale, self.scale > 0),
                             ('surface_cells', self.cells, 1 <= self.cells <= 400)):
             if not ok:
                 raise ConfigError(f'drawing_markers {name}', f'{v!r} out of range')
         self.interval_ns = int(1e9 / self.rate) - 1000
+        self.stiffness_interval_ns = int(1e9 / self.stiffness_rate) - 1000
+        self.last_stiffness_ns: Optional[int] = None
+        self.error_of = None      # PointCircleError of the planned circle
         self.stiff_names = shaft_names(self.n) + stiffness_names(self.n)
         self.state_names = module_state_names(self.n)
         self.path = None          # (centre, radius, rotation) of the planned circle
@@ -136,6 +145,7 @@ class DrawingMarkers:
             self.diag.reject('desired path', str(exc))
             return
         self._path_points = pts
+        self.error_of = geometry.PointCircleError(*self.path)
         c, _, R = self.path
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = R, c
@@ -222,25 +232,26 @@ class DrawingMarkers:
             self.diag.reject('pen tip', str(exc))
             return
         p = list(p)
-        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        sec, nsec = divmod(ns, 1_000_000_000)
         if not all(math.isfinite(v) for v in p):
             self.diag.reject('pen tip', f'non-finite {p}')
             return
         if ns < self.last_stamp_ns:           # sim time restarted (a new trial): new trace
             self.trace.clear()
             self.piece = 0
-            self.last_live_ns = None
+            self.last_live_ns = self.last_stiffness_ns = None
         self.last_stamp_ns = ns
         self.trace.append(p)
-        if self.path is not None:
-            c, r, R = self.path
-            e = geometry.circle_error(np.array(p), c, r, R)
-            self.error_pub.publish_serialized(vector3_stamped_bytes(stamp.sec, stamp.nanosec, PLANE_FRAME, e))
+        if self.error_of is not None:
+            self.error_pub.publish_serialized(vector3_stamped_bytes(sec, nsec, PLANE_FRAME, self.error_of(p)))
         if self.last_live_ns is None or ns - self.last_live_ns >= self.interval_ns:
             self.last_live_ns = ns
-            self._publish_live(stamp, np.array(p))
+            stiffness = self.last_stiffness_ns is None or ns - self.last_stiffness_ns >= self.stiffness_interval_ns
+            if stiffness:
+                self.last_stiffness_ns = ns
+            self._publish_live(Time(sec=sec, nanosec=nsec), np.array(p), stiffness)
 
-    def _publish_live(self, stamp, tip: np.ndarray) -> None:
+    def _publish_live(self, stamp, tip: np.ndarray, stiffness: bool = True) -> None:
         header = Header(stamp=stamp, frame_id=FRAME_ID)
         markers = []
         if self.piece == 0:
@@ -259,6 +270,9 @@ class DrawingMarkers:
             markers.append(arrow(header, 'contact_force', 0, tip, tip + self.force * self.force_scale, 0.003, FORCE))
         else:
             markers.append(delete(header, 'contact_force', 0))
+        if not stiffness:
+            self.live_pub.publish(MarkerArray(markers=markers))
+            return
         self._live_stiffness()
         if self.k_live is not None and np.all(self.k_live > 0):
             J = self.chain.position_jacobian(self.q_live)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from ..bags import extract
 from ..bags.reader import BagReader
 from ..errors import BagError, InputError
 from ..transport.messages import Marker, MarkerArray, String, TFMessage, deserialize
-from ..rotations import matrix_from_wxyz
+from ..rotations import matrices_from_xyzw, matrix_from_wxyz
 from .robot_tree import RobotTree
 
 MARKER_TOPICS = ('/drawing_markers/scene', '/drawing_markers/live', '/servo_markers/markers')
@@ -144,17 +144,29 @@ def read_scene(bag: Union[str, Path], start_s: Optional[float] = None, end_s: Op
     for d in datas['/tf_static']:
         for tr in deserialize(TFMessage, d).transforms:
             static[tr.child_frame_id] = (tr.header.frame_id, _pose(tr.transform))
-    series: Dict[str, Tuple[str, List[int], List[np.ndarray]]] = {}
-    for d in datas['/tf']:
-        for tr in deserialize(TFMessage, d).transforms:
-            entry = series.setdefault(tr.child_frame_id, (tr.header.frame_id, [], []))
-            entry[1].append(_ns(tr.header.stamp))
-            entry[2].append(_pose(tr.transform))
+    series: Dict[str, Tuple[str, List[int], List[Sequence[float]]]] = {}
+    for d in datas['/tf']:   # read straight from the CDR (a full decode of 800 messages costs ~1 s)
+        try:
+            transforms = extract.tf_message(d)
+        except BagError:
+            transforms = [(_ns(tr.header.stamp), tr.header.frame_id, tr.child_frame_id,
+                           (tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z,
+                            tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
+                            tr.transform.rotation.w)) for tr in deserialize(TFMessage, d).transforms]
+        for ns, parent, child, pose in transforms:
+            entry = series.setdefault(child, (parent, [], []))
+            entry[1].append(ns)
+            entry[2].append(pose)
     frames = {}
     for child, (parent, stamps, poses) in series.items():
         st = np.array(stamps, dtype=np.int64)
         order = np.argsort(st, kind='stable')
-        frames[child] = FrameSeries(parent, st[order], np.array(poses)[order])
+        xq = np.array(poses, dtype=float)[order]
+        T = np.zeros((len(st), 4, 4))
+        T[:, :3, :3] = matrices_from_xyzw(xq[:, 3:])
+        T[:, :3, 3] = xq[:, :3]
+        T[:, 3, 3] = 1.0
+        frames[child] = FrameSeries(parent, st[order], T)
     tip_t = extract.header_stamps(datas[PEN_TIP_TOPIC])
     tips = extract.stamped_floats(datas[PEN_TIP_TOPIC], 3)
     scene: List[Marker] = []

@@ -13,7 +13,8 @@
   offset from it in the plane's coordinates (in-plane e1, e2 components and the height along n).
 """
 
-from typing import Any, Tuple
+import math
+from typing import Any, Sequence, Tuple
 
 import numpy as np
 
@@ -96,4 +97,26 @@ def circle_error(tip: Any, centre: Any, radius: float, rotation: Any) -> np.ndar
     return out[0] if single else out
 
 
-__all__ = ['cartesian_stiffness', 'ellipsoid', 'surface_triangles', 'circle_of_path', 'circle_error']
+class PointCircleError:
+    """:func:`circle_error` of one pen tip in plain Python floats (a node calls it at 200 Hz; the
+    numpy version spends ~50 us per point on array set-up, this ~3 us): ``PointCircleError(centre,
+    radius, rotation)(tip)`` -> (x, y, z) m."""
+
+    def __init__(self, centre: Any, radius: float, rotation: Any) -> None:
+        self.c = tuple(float(v) for v in np.asarray(centre, dtype=float))
+        R = np.asarray(rotation, dtype=float)
+        self.cols = tuple(tuple(float(v) for v in R[:, k]) for k in range(3))
+        self.r = float(radius)
+
+    def __call__(self, tip: Sequence[float]) -> Tuple[float, float, float]:
+        cx, cy, cz = self.c
+        dx, dy, dz = tip[0] - cx, tip[1] - cy, tip[2] - cz
+        (a0, a1, a2), (b0, b1, b2), (n0, n1, n2) = self.cols
+        x, y, z = dx * a0 + dy * a1 + dz * a2, dx * b0 + dy * b1 + dz * b2, dx * n0 + dy * n1 + dz * n2
+        rho = math.hypot(x, y)
+        if rho > 0:
+            return x - self.r * x / rho, y - self.r * y / rho, z
+        return x - self.r, y, z
+
+
+__all__ = ['cartesian_stiffness', 'ellipsoid', 'surface_triangles', 'circle_of_path', 'circle_error', 'PointCircleError']
