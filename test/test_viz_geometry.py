@@ -109,3 +109,25 @@ def test_point_circle_error_equals_the_array_version():
     one = geometry.PointCircleError(c, r, R)
     assert np.abs(np.array([one(list(p)) for p in pts]) - geometry.circle_error(pts, c, r, R)).max() < 1e-15
     assert one(list(c)) == pytest.approx(tuple(geometry.circle_error(c, c, r, R)), abs=1e-15)  # the centre: rho = 0
+
+
+def test_tf_message_reader_and_vectorised_rotations_match_the_generic_decode():
+    from vsa_cubebot_control.bags import extract
+    from vsa_cubebot_control.errors import BagError
+    from vsa_cubebot_control.rotations import matrices_from_xyzw, matrix_from_wxyz
+    rng = np.random.default_rng(8)
+    entries = [(int(rng.integers(-3, 10**6)), int(rng.integers(0, 10**9)), 'base_link' * k, f'f{k}é',
+                tuple(rng.normal(size=3)), tuple(rng.normal(size=4))) for k in range(5)]
+    data = m.tf_message_bytes(entries)
+    got = extract.tf_message(data)
+    mirror = m.deserialize(m.TFMessage, data)
+    assert [(ns, p, c) for ns, p, c, _ in got] == [
+        (t.header.stamp.sec * 10**9 + t.header.stamp.nanosec, t.header.frame_id, t.child_frame_id) for t in mirror.transforms]
+    assert [g[3] for g in got] == [tuple(x) + tuple(q) for *_, x, q in entries]
+    with pytest.raises(BagError):
+        extract.tf_message(data[:-9])
+    q = rng.normal(size=(50, 4))
+    R = matrices_from_xyzw(q)
+    assert np.abs(R - np.array([matrix_from_wxyz((w, x, y, z)) for x, y, z, w in q])).max() < 1e-14
+    with pytest.raises(InputError):
+        matrices_from_xyzw([[0.0, 0.0, 0.0, 0.0]])
