@@ -247,3 +247,17 @@ def test_foxglove_layout_opens_the_demo_bag_topics(demo):
         assert isinstance(msg, float), path
     diag = next(v for k, v in panels.items() if k.startswith('DiagnosticSummary!'))
     assert diag['topicToRender'] == '/diagnostics' and '/diagnostics' in topics
+
+
+@pytest.mark.parametrize('trial', ['optimal', 'soft'])
+def test_export_fast_and_general_paths_write_the_same_bytes_for_the_demo_bags(demo, trial, tmp_path):
+    from vsa_cubebot_control.bags.export import export_csv
+    out, _ = demo
+    fast = export_csv(_bag(out, trial), tmp_path / 'fast')
+    general = export_csv(_bag(out, trial), tmp_path / 'general', fast=False)
+    assert [t.topic for t in fast.topics] == [t.topic for t in general.topics]
+    assert any(t.fast for t in fast.topics) and not any(t.fast for t in general.topics)
+    for a, b in zip(fast.topics, general.topics):
+        assert a.messages == b.messages, a.topic
+        if a.messages:
+            assert open(a.file, 'rb').read() == open(b.file, 'rb').read(), a.topic
