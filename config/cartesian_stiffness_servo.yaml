@@ -1,7 +1,8 @@
 # Parameters of node cartesian_stiffness_servo (ROS 2 parameter YAML). SI units.
 # Defaults: Robotics Research K-1607 and the seed-001 dynamic-test gains (sec. 6): translational
 # stiffness 12000 N/m, rotational 1200 Nm/rad, self-motion 2000 Nm/rad / 50 Nm s/rad, zeta 0.7071,
-# the paper's joint velocity gains. See doc/servo_nodes.md for every parameter and its range.
+# the paper's joint velocity gains. Every parameter, its range and unit: msg_docs/parameters/
+# cartesian_stiffness_servo.md (generated from servo/parameters.py, which test_params_servo.py checks this file against).
 cartesian_stiffness_servo:
   ros__parameters:
     arm: k1607                      # read-only: k1607 | panda | a section of arm_config
@@ -23,6 +24,7 @@ cartesian_stiffness_servo:
     damping_ratio: 0.7071
     cartesian_damping: [400.0, 400.0, 400.0, 40.0, 40.0, 40.0]       # N s/m, Nm s/rad (law 9)
     joint_space_damping: 20.0       # 1/s (law 2)
+    damping_update_cycles: 1        # B of law (11) every n cycles
     error_frame: world              # world | tool
     tool: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]        # x y z (m) roll pitch yaw (rad)
     reference: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

@@ -115,6 +115,7 @@ READ_ONLY_CALLS = [
     ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
+    ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon'),
 ]
 
 
@@ -255,10 +256,11 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
     def set_(node, name, value):
         res = graph.cli('param', 'set', node, name, value, '--no-daemon')
         return (res.stdout + res.stderr).strip()  # ros2 param set prints a failure on stderr
-    unreachable, wrong_type, out_of_range = parallel(
+    unreachable, wrong_type, out_of_range, open_end = parallel(
         lambda: set_('/trajectory_planner', 'circle.radius_mm', '2000.0'),
         lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', 'soft'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'))
+        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'),
+        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '0.0'))
     # the planner refuses a circle it cannot reach and says why: the point and the reachable band
     assert unreachable.startswith('Setting parameter failed:'), unreachable
     assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
@@ -268,7 +270,14 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
         assert 'damping_ratio' in wrong_type, wrong_type
     else:
         assert 'Wrong parameter type' in wrong_type, wrong_type
-    assert out_of_range.startswith('Setting parameter failed:') and '(0, 5]' in out_of_range, out_of_range
+    # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
+    assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
+    if graph.backend == 'dds':
+        assert '7.0 outside 0..5' in out_of_range, out_of_range
+    else:   # rclpy applies the descriptor itself, before our callback, in its own words
+        assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
+    # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
+    assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
     assert set_('/trajectory_planner', 'circle.period_s', '12.5') == 'Set parameter successful'
     after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
     assert after == 'Double value is: 12.5', after

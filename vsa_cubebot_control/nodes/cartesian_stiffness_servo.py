@@ -42,8 +42,10 @@ import numpy as np
 
 from ..errors import InputError, VsaCubebotError
 from ..arm_setup import load_arm
+from ..servo.parameters import PARAMETERS
 from ..servo.servo import CartesianStiffnessServo, JointStateMapper
 from ..transport import QoS, SetParametersResult, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayLayout, Point,
                                   Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped)
 from ._diagnostics import ERROR, OK, WARN, single_status_array
@@ -55,12 +57,8 @@ NODE_NAME = 'cartesian_stiffness_servo'
 #: Joint-state reader QoS: stream QoS (reliable, volatile) with reader depth 1 (matches any stream writer).
 LATEST = QoS(QoS.STREAM.reliability, QoS.STREAM.durability, QoS.STREAM.history, 1)
 
-#: Parameters forwarded to ``CartesianStiffnessServo.set_parameter`` (changeable at run time).
-CORE_PARAMETERS = (
-    'algorithm', 'stiffness', 'joint_damping', 'damping_ratio', 'cartesian_damping', 'joint_space_damping',
-    'error_frame', 'tool', 'reference', 'self_motion_stiffness', 'self_motion_damping', 'self_motion_target',
-    'torque_limit', 'torque_rate_limit', 'max_translation_error', 'max_rotation_error', 'stale_timeout',
-    'max_future_stamp', 'position_margin', 'velocity_factor')
+#: Parameters forwarded to ``CartesianStiffnessServo.set_parameter``: every changeable one of the table.
+CORE_PARAMETERS = tuple(PARAMETERS.names(read_only=False))
 
 
 class CartesianStiffnessServoNode:
@@ -68,86 +66,37 @@ class CartesianStiffnessServoNode:
 
     def __init__(self, transport: Transport) -> None:
         self.t = transport
-        dp = transport.declare_parameter
-        arm = dp('arm', 'k1607', description="arm model: 'k1607' (Robotics Research K-1607), 'panda' or a "
-                 "section of arm_config",
-                 read_only=True)
-        arm_config = dp('arm_config', '', description='arm set-up file in the layout of config/nist_servo.yaml '
-                        '(any 6/7-DOF URDF); empty: the installed one', read_only=True)
-        setup = load_arm(arm, path=arm_config or None)
+        # the arm comes first: the table's default_from entries take their start values from its set-up
+        head = declare_table(transport, [PARAMETERS['arm'], PARAMETERS['arm_config']])
+        setup = load_arm(head['arm'], path=head['arm_config'] or None)
         robot = setup.robot
         self.n = n = robot.nv
-        joints = dp('joints', list(robot.joint_names), 'string_array',
-                    'joint names in command order (default: the URDF joint names)', read_only=True)
+        values = declare_table(transport, [p for p in PARAMETERS if p.name not in head], {
+            'joints': list(robot.joint_names),
+            'joint_damping': [float(v) for v in setup.joint_damping],
+            'self_motion_stiffness': float(setup.self_motion_stiffness),
+            'self_motion_damping': float(setup.self_motion_damping),
+            'torque_limit': [float(v) for v in robot.effort_limit],
+            'torque_rate_limit': float(setup.torque_rate_limit)})
+        for name in PARAMETERS.names(read_only=True):       # an open range end ('> 0') the descriptor cannot say
+            if PARAMETERS[name].range is not None:
+                PARAMETERS.check(name, values[name])
+        joints = values['joints']
         if len(joints) != n or len(set(joints)) != n:
             raise InputError('joints', joints, f'{n} distinct joint names')
         self.joints = list(joints)
-        controller = dp('controller_name', 'effort_controller', description='ros2_control effort controller; '
-                        'commands go to /<controller_name>/commands', read_only=True)
-        self.reference_frame = dp('reference_frame', 'base_link', description='frame_id of poses and world '
-                                  'wrenches; target poses must use it (or an empty frame_id)', read_only=True)
-        self.tool_frame = dp('tool_frame', 'tool', description='frame_id of wrenches in the tool error frame',
-                             read_only=True)
-        self.trigger = dp('trigger', 'joint_state', description="'joint_state' (one command per joint state) "
-                          "or 'timer' (rate_hz)", read_only=True)
+        controller = values['controller_name']
+        self.reference_frame = values['reference_frame']
+        self.tool_frame = values['tool_frame']
+        self.trigger = values['trigger']
         if self.trigger not in ('joint_state', 'timer'):
             raise InputError('trigger', self.trigger, "'joint_state' or 'timer'")
-        rate = dp('rate_hz', 1000.0, description='timer rate (trigger timer) or watchdog rate (Hz, 1..10000)',
-                  read_only=True)
-        if not 1.0 <= rate <= 10000.0:
-            raise InputError('rate_hz', rate, '1 .. 10000 Hz')
-        self.publish_divider = dp('publish_divider', 10, description='publish commanded_wrench and current_pose '
-                                  'every N-th cycle (>= 1)', read_only=True)
-        if self.publish_divider < 1:
-            raise InputError('publish_divider', self.publish_divider, 'an integer >= 1')
-        diag_rate = dp('diagnostics_rate_hz', 10.0, description='diagnostics rate (Hz, > 0)', read_only=True)
-        if not diag_rate > 0:
-            raise InputError('diagnostics_rate_hz', diag_rate, '> 0 Hz')
-        blend = dp('blend_time', 0.2, description='bumpless algorithm switch: the torque difference decays '
-                   'to zero over this time (s)', read_only=True)
-        friction = dp('friction_compensation', True, description='add the model viscous + Coulomb friction '
-                      'torque (never stiction, as in the paper)', read_only=True)
+        rate = values['rate_hz']
+        self.publish_divider = values['publish_divider']
+        diag_rate = values['diagnostics_rate_hz']
+        blend = values['blend_time']
+        friction = values['friction_compensation']
 
-        values: Dict[str, Any] = {
-            'algorithm': dp('algorithm', 'jacobian_transpose', description='control law: jacobian_transpose (6), '
-                            'augmented_jacobian_transpose (7), operational_space (8), cartesian_damping (9), '
-                            'dynamic_damping (11), joint_stiffness (2); or the equation number'),
-            'stiffness': dp('stiffness', [12000.0, 12000.0, 12000.0, 1200.0, 1200.0, 1200.0],
-                            description='Cartesian stiffness: 6 diagonal (N/m x3, Nm/rad x3) or 36 row-major, SPD'),
-            'joint_damping': dp('joint_damping', [float(v) for v in setup.joint_damping],
-                                description='joint velocity gains Kv (Nm s/rad), laws (6) (7) (8)'),
-            'damping_ratio': dp('damping_ratio', 0.7071, description='damping ratio zeta of laws (11) and (8), (0, 5]'),
-            'cartesian_damping': dp('cartesian_damping', [400.0, 400.0, 400.0, 40.0, 40.0, 40.0],
-                                    description='Cartesian damping of law (9): 6 or 36 values (N s/m, Nm s/rad), SPD'),
-            'joint_space_damping': dp('joint_space_damping', 20.0, description='kv of law (2) (1/s)'),
-            'error_frame': dp('error_frame', 'world', description="'world' (reference frame) or 'tool'"),
-            'tool': dp('tool', [0.0] * 6, description='tool offset flange -> tool point: x y z (m) roll pitch '
-                       'yaw (rad), or x y z qw qx qy qz, or 16 row-major'),
-            'reference': dp('reference', [0.0] * 6, description='reference offset reference frame -> base: '
-                            'same formats as tool'),
-            'self_motion_stiffness': dp('self_motion_stiffness', float(setup.self_motion_stiffness),
-                                        description='elbow-angle stiffness (Nm/rad, >= 0)'),
-            'self_motion_damping': dp('self_motion_damping', float(setup.self_motion_damping),
-                                      description='elbow-angle damping (Nm s/rad, >= 0)'),
-            'self_motion_target': dp('self_motion_target', math.nan, description='elbow-angle target (rad); '
-                                     'NaN = hold the elbow angle of the first joint state'),
-            'torque_limit': dp('torque_limit', [float(v) for v in robot.effort_limit],
-                               description='per-joint torque limits (Nm, > 0)'),
-            'torque_rate_limit': dp('torque_rate_limit', float(setup.torque_rate_limit), 'double',
-                                    'torque-rate limit, all joints (Nm/s, > 0; .inf disables); default from '
-                                    'the arm set-up: 10000 (K-1607), 990 (Panda, libfranka allows 1000)'),
-            'max_translation_error': dp('max_translation_error', 0.2, description='largest translational '
-                                        'error fed to the law (m); target jumps are clamped'),
-            'max_rotation_error': dp('max_rotation_error', 0.6, description='largest rotational error (rad)'),
-            'stale_timeout': dp('stale_timeout', 0.05, description='joint states older than this (s) -> '
-                                'fallback (gravity + joint damping); the watchdog runs on arrival time'),
-            'max_future_stamp': dp('max_future_stamp', 0.01, description='joint states stamped more than this (s) '
-                                   'after this node\'s clock are rejected and counted (future_stamps)'),
-            'position_margin': dp('position_margin', 0.2, description='joint positions beyond the URDF limits by '
-                                  'more than this (rad) are non-physical -> fallback'),
-            'velocity_factor': dp('velocity_factor', 3.0, description='joint velocities beyond this many times '
-                                  'the URDF velocity limits are non-physical -> fallback'),
-        }
         # an invalid start value raises InputError; run_node logs it and exits with status 2
         self.servo = CartesianStiffnessServo(robot, friction=setup.compensation if friction else None,
                                              blend_time=blend, fallback_damping=setup.joint_damping)

@@ -23,6 +23,7 @@ from scipy.linalg import lapack
 
 from .damping import dynamic_damping, dynamic_damping_generalized
 from .friction import FrictionModel
+from .parameters import PARAMETERS
 from .pose_error import clamp_error
 from .robot_model import Kinematics, RobotModel
 from .self_motion import SelfMotionStatus
@@ -38,12 +39,12 @@ class Gains:
 
     Kp: np.ndarray
     kv: np.ndarray
-    zeta: float = 0.7071
-    cartesian_damping: np.ndarray = field(default_factory=lambda: np.diag([400.0] * 3 + [40.0] * 3))
+    zeta: float = PARAMETERS.default('damping_ratio')
+    cartesian_damping: np.ndarray = field(default_factory=lambda: np.diag(PARAMETERS.default('cartesian_damping')))
     operational_damping: Optional[np.ndarray] = None   # 6x6, 1/s; default 2 zeta sqrt(Kp)
-    self_motion_stiffness: float = 2000.0              # Nm/rad
-    self_motion_damping: float = 50.0                  # Nm s/rad
-    joint_space_damping: float = 20.0                  # 1/s, kv of law (2) (multiplies M)
+    self_motion_stiffness: float = PARAMETERS.default('self_motion_stiffness')   # Nm/rad
+    self_motion_damping: float = PARAMETERS.default('self_motion_damping')       # Nm s/rad
+    joint_space_damping: float = PARAMETERS.default('joint_space_damping')       # 1/s, kv of law (2) (times M)
 
 
 @dataclass
@@ -52,8 +53,8 @@ class Limits:
 
     torque: np.ndarray
     torque_rate: np.ndarray
-    max_translation_error: float = 0.2     # m
-    max_rotation_error: float = 0.6        # rad
+    max_translation_error: float = PARAMETERS.default('max_translation_error')     # m
+    max_rotation_error: float = PARAMETERS.default('max_rotation_error')           # rad
 
     def clamp_error(self, e: np.ndarray) -> bool:
         """Clamp the Cartesian error (in place); True if it was clamped."""
@@ -289,7 +290,7 @@ class DynamicDamping(StiffnessLaw):
     needs_elbow = True
 
     #: recompute B every this many cycles (the paper's testbed updated it every 50-60 ms)
-    update_every = 1
+    update_every = PARAMETERS.default('damping_update_cycles')
 
     def feedback(self, c, gains, out):
         Ja, Kpa, ea = self._augmented(c, gains)

@@ -18,6 +18,7 @@ from ..errors import InputError, UnreachableError, VsaCubebotError
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
+from .parameters import MAX_GAIN, PARAMETERS
 from ..rotations import matrix_from_wxyz as matrix_from_quaternion
 from ..rotations import quaternion_wxyz as quaternion_from_matrix
 from .pose_error import FRAMES, pose_error
@@ -25,9 +26,9 @@ from .robot_model import Kinematics, RobotModel, transform
 from .self_motion import ElbowAngle, SelfMotionStatus, wrap_angle
 
 
-#: Largest stiffness entry accepted (N/m, Nm/rad, and the same bound for damping matrices): far
-#: beyond any drive (seed 001 uses 3000..12000 N/m), small enough that K x and sums stay finite.
-MAX_GAIN = 1e12
+
+
+_DEFAULT = PARAMETERS.default
 
 
 def _friction_terms(friction):
@@ -97,29 +98,6 @@ def parse_transform(values, name: str) -> np.ndarray:
     raise InputError(name, values, '6 (x y z roll pitch yaw), 7 (x y z qw qx qy qz) or 16 (row-major 4x4) values')
 
 
-def _positive_vector(values, name: str, n: int, allow_zero: bool = True, allow_inf: bool = False) -> np.ndarray:
-    try:
-        arr = np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
-    except (TypeError, ValueError):
-        raise InputError(name, values, f'one number or {n} numbers') from None
-    bad = np.isnan(arr) | (arr < 0 if allow_zero else arr <= 0)
-    if not allow_inf:
-        bad |= np.isinf(arr)
-    if np.any(bad):
-        raise InputError(name, values, f'{n} values {">=" if allow_zero else ">"} 0' + ('' if allow_inf else ', finite'))
-    return arr
-
-
-def _positive(value, name: str, allow_inf: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(name, value, 'a number > 0') from None
-    if not v > 0 or (math.isinf(v) and not allow_inf):
-        raise InputError(name, value, 'a number > 0' + ('' if allow_inf else ', finite'))
-    return v
-
-
 @dataclass
 class ServoStatus:
     """Diagnostics of the last :meth:`CartesianStiffnessServo.step`."""
@@ -175,12 +153,19 @@ class JointStateMapper:
 class CartesianStiffnessServo:
     """A seed-001 Cartesian stiffness servo for one arm: ``step(q, qdot, t) -> tau``."""
 
-    def __init__(self, robot: RobotModel, algorithm: str = 'jacobian_transpose', stiffness=None,
-                 joint_damping=None, friction: Optional[FrictionModel] = None, error_frame: str = 'world',
-                 torque_limit=None, torque_rate_limit=math.inf, max_translation_error: float = 0.2,
-                 max_rotation_error: float = 0.6, stale_timeout: float = 0.05, blend_time: float = 0.2,
+    def __init__(self, robot: RobotModel, algorithm: str = _DEFAULT('algorithm'), stiffness=None,
+                 joint_damping=None, friction: Optional[FrictionModel] = None,
+                 error_frame: str = _DEFAULT('error_frame'), torque_limit=None,
+                 torque_rate_limit=_DEFAULT('torque_rate_limit'),
+                 max_translation_error: float = _DEFAULT('max_translation_error'),
+                 max_rotation_error: float = _DEFAULT('max_rotation_error'),
+                 stale_timeout: float = _DEFAULT('stale_timeout'), blend_time: float = _DEFAULT('blend_time'),
                  fallback_damping=None, check_conditioning: bool = False, fast: bool = True,
-                 max_future_stamp: float = 0.01, position_margin: float = 0.2, velocity_factor: float = 3.0):
+                 max_future_stamp: float = _DEFAULT('max_future_stamp'),
+                 position_margin: float = _DEFAULT('position_margin'),
+                 velocity_factor: float = _DEFAULT('velocity_factor')):
+        """Defaults: :data:`~vsa_cubebot_control.servo.parameters.PARAMETERS` (the node's table);
+        ``torque_limit`` None: the URDF effort limits; ``fallback_damping`` None: the joint damping."""
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -189,9 +174,10 @@ class CartesianStiffnessServo:
         self.kin = Kinematics(robot, fast=self.fast)
         self.elbow = ElbowAngle(self.kin) if n == 7 else None
         self.friction = friction
-        self.gains = Gains(Kp=stiffness_matrix([5000.0] * 3 + [500.0] * 3), kv=np.full(n, 50.0))
-        self.set_stiffness([5000.0] * 3 + [500.0] * 3 if stiffness is None else stiffness)
-        self.set_joint_damping(np.full(n, 50.0) if joint_damping is None else joint_damping)
+        kp = _DEFAULT('stiffness') if stiffness is None else stiffness
+        self.gains = Gains(Kp=stiffness_matrix(kp), kv=np.full(n, _DEFAULT('joint_damping')))
+        self.set_stiffness(kp)
+        self.set_joint_damping(_DEFAULT('joint_damping') if joint_damping is None else joint_damping)
         self.error_frame = 'world'
         self.set_error_frame(error_frame)
         self.limits = Limits(robot.effort_limit.copy(), np.full(n, math.inf))
@@ -202,10 +188,10 @@ class CartesianStiffnessServo:
         self.set_stale_timeout(stale_timeout)
         self.set_max_future_stamp(max_future_stamp)
         self.set_state_limits(position_margin, velocity_factor)
-        self.blend_time = _positive(blend_time, 'blend_time')
+        self.blend_time = PARAMETERS.check('blend_time', blend_time)
         self.check_conditioning = bool(check_conditioning)   # SVD of [J; j_e] each cycle (costs ~15 us)
         self.fallback_damping = self.gains.kv.copy() if fallback_damping is None else \
-            _positive_vector(fallback_damping, 'fallback_damping', n)
+            PARAMETERS['joint_damping'].check_vector(fallback_damping, n, 'fallback_damping')
         self._laws: Dict[str, StiffnessLaw] = {}
         self.law: StiffnessLaw = self._get_law(law_name(algorithm))
         # targets
@@ -274,14 +260,11 @@ class CartesianStiffnessServo:
 
     def set_joint_damping(self, values) -> None:
         """Constant joint velocity gains Kv (Nm s/rad) of laws (6), (7) and the null space of (8)."""
-        self.gains.kv = _positive_vector(values, 'joint_damping', self.n)
+        self.gains.kv = PARAMETERS['joint_damping'].check_vector(values, self.n)
 
     def set_damping_ratio(self, zeta) -> None:
-        """Damping ratio of laws (11) and (8) (dimensionless, 0 < zeta <= 5)."""
-        z = _positive(zeta, 'damping_ratio')
-        if z > 5:
-            raise InputError('damping_ratio', zeta, 'a number in (0, 5]')
-        self.gains.zeta = z
+        """Damping ratio of laws (11) and (8) (dimensionless, in the table's range (0, 5])."""
+        self.gains.zeta = PARAMETERS.check('damping_ratio', zeta)
         self.set_stiffness(self.gains.Kp)
 
     def set_cartesian_damping(self, values) -> None:
@@ -290,30 +273,18 @@ class CartesianStiffnessServo:
 
     def set_damping_update_cycles(self, value) -> None:
         """Recompute the dynamic-damping matrix B of law (11) every n cycles (n >= 1; paper: ~50 ms)."""
-        try:
-            n = int(value)
-        except (TypeError, ValueError):
-            raise InputError('damping_update_cycles', value, 'an integer >= 1') from None
-        if n < 1 or n != value:
-            raise InputError('damping_update_cycles', value, 'an integer >= 1')
-        self._get_law('dynamic_damping').update_every = n
+        self._get_law('dynamic_damping').update_every = PARAMETERS.check('damping_update_cycles', value)
 
     def set_joint_space_damping(self, value) -> None:
         """kv (1/s) of law (2): damping torque -kv M qdot."""
-        self.gains.joint_space_damping = _positive(value, 'joint_space_damping')
+        self.gains.joint_space_damping = PARAMETERS.check('joint_space_damping', value)
 
     def set_self_motion(self, stiffness=None, damping=None, target: Optional[float] = None) -> None:
         """Elbow-angle stiffness (Nm/rad), damping (Nm s/rad) and target (rad; None keeps the current)."""
         if stiffness is not None:
-            s = float(stiffness) if np.isscalar(stiffness) else math.nan
-            if not (s >= 0 and math.isfinite(s)):
-                raise InputError('self_motion_stiffness', stiffness, 'a finite number >= 0 (Nm/rad)')
-            self.gains.self_motion_stiffness = s
+            self.gains.self_motion_stiffness = PARAMETERS.check('self_motion_stiffness', stiffness)
         if damping is not None:
-            d = float(damping) if np.isscalar(damping) else math.nan
-            if not (d >= 0 and math.isfinite(d)):
-                raise InputError('self_motion_damping', damping, 'a finite number >= 0 (Nm s/rad)')
-            self.gains.self_motion_damping = d
+            self.gains.self_motion_damping = PARAMETERS.check('self_motion_damping', damping)
         if target is not None:
             if self.n != 7:
                 raise InputError('self_motion_target', target, 'nothing (a 6-DOF arm has no self-motion)')
@@ -346,17 +317,16 @@ class CartesianStiffnessServo:
 
     def set_torque_limit(self, values) -> None:
         """Per-joint torque limits (Nm, > 0)."""
-        self.limits.torque = _positive_vector(values, 'torque_limit', self.n, allow_zero=False)
+        self.limits.torque = PARAMETERS['torque_limit'].check_vector(values, self.n)
 
     def set_torque_rate_limit(self, values) -> None:
         """Per-joint torque-rate limits (Nm/s, > 0; inf disables)."""
-        self.limits.torque_rate = _positive_vector(values, 'torque_rate_limit', self.n, allow_zero=False,
-                                                   allow_inf=True)
+        self.limits.torque_rate = PARAMETERS['torque_rate_limit'].check_vector(values, self.n)
 
     def set_max_cartesian_error(self, translation, rotation) -> None:
         """Largest translational (m) and rotational (rad) error fed to the law; target jumps are clamped."""
-        t = _positive(translation, 'max_translation_error', allow_inf=True)
-        r = _positive(rotation, 'max_rotation_error', allow_inf=True)
+        t = PARAMETERS.check('max_translation_error', translation)
+        r = PARAMETERS.check('max_rotation_error', rotation)
         self.limits.max_translation_error, self.limits.max_rotation_error = t, r
 
     @property
@@ -381,18 +351,18 @@ class CartesianStiffnessServo:
 
     def set_stale_timeout(self, seconds) -> None:
         """Joint states older than this (s) make the servo fall back to gravity + damping."""
-        self.stale_timeout = _positive(seconds, 'stale_timeout', allow_inf=True)
+        self.stale_timeout = PARAMETERS.check('stale_timeout', seconds)
 
     def set_max_future_stamp(self, seconds) -> None:
         """A joint state stamped more than this (s) after the servo's clock is rejected (fallback)."""
-        self.max_future_stamp = _positive(seconds, 'max_future_stamp')
+        self.max_future_stamp = PARAMETERS.check('max_future_stamp', seconds)
 
     def set_state_limits(self, position_margin, velocity_factor) -> None:
         """Physical joint states: within the URDF position limits widened by ``position_margin`` (rad)
         and below ``velocity_factor`` times the URDF velocity limits. Outside -> fallback. Joints
         without limits in the URDF (lower >= upper, velocity <= 0) are only checked for finiteness."""
-        margin = _positive(position_margin, 'position_margin', allow_inf=True)
-        factor = _positive(velocity_factor, 'velocity_factor', allow_inf=True)
+        margin = PARAMETERS.check('position_margin', position_margin)
+        factor = PARAMETERS.check('velocity_factor', velocity_factor)
         lo, hi, vel = self.robot.lower, self.robot.upper, self.robot.velocity_limit
         bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
         self._q_lo = np.where(bounded, lo - margin, -np.inf)

@@ -1,40 +1,32 @@
-"""A node's parameters as one table: name, type, default, range, unit, description, read-only.
+"""Declaring a node's parameter table (:mod:`vsa_cubebot_control.parameter_table`) on a transport.
 
-The table is the single source: the node declares every parameter from it
-(:func:`declare_table`, the transport shows type, description, range and read-only to
-``ros2 param describe`` and enforces range and read-only on every change), the YAML defaults in
+The table is the single source: the node declares every parameter from it (:func:`declare_table`;
+the transport shows type, description, range and read-only to ``ros2 param describe`` and
+enforces range and read-only on every change), the core validates from it, the YAML defaults in
 ``config/`` are tested against it, and no node keeps a list of its read-only names by hand.
 """
 
-from dataclasses import dataclass
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Dict, Mapping, Optional, Sequence
+
+from ..errors import InputError
+from ..parameter_table import Param, ParameterTable, table_defaults
+
+__all__ = ['Param', 'ParameterTable', 'declare_table', 'table_defaults']
 
 
-@dataclass(frozen=True)
-class Param:
-    """One parameter. ``range``: inclusive (lo, hi) of a number; ``read_only``: read at start only."""
+def declare_table(transport: Any, table: Sequence[Param],
+                  defaults: Optional[Mapping[str, Any]] = None) -> Dict[str, Any]:
+    """Declare every parameter of ``table`` on ``transport``; their values (file / ``-p`` or default).
 
-    name: str
-    default: Any
-    description: str
-    unit: str = ''
-    range: Optional[Tuple[float, float]] = None
-    type: Optional[str] = None          # ROS parameter type name; None: from the default
-    read_only: bool = False
-
-    @property
-    def full_description(self) -> str:
-        """The description ``ros2 param describe`` shows: text, unit, and 'read at start only'."""
-        text = self.description + (f' ({self.unit})' if self.unit else '')
-        return text + ('; read at start only' if self.read_only else '')
-
-
-def declare_table(transport: Any, table: Sequence[Param]) -> Dict[str, Any]:
-    """Declare every parameter of ``table`` on ``transport``; their values (file / ``-p`` or default)."""
-    return {p.name: transport.declare_parameter(p.name, p.default, p.type, p.full_description, p.read_only, p.range)
+    ``defaults``: start values of the parameters whose default the node takes at start
+    (``Param.default_from``, e.g. the arm set-up); each of those must be given."""
+    defaults = dict(defaults or {})
+    missing = [p.name for p in table if p.default_from and p.name not in defaults]
+    unknown = sorted(set(defaults) - {p.name for p in table})
+    if missing or unknown:
+        raise InputError('declare_table defaults', sorted(defaults),
+                         'a start value for ' + ', '.join(missing) if missing else 'names of the table',
+                         'unknown: ' + ', '.join(unknown) if unknown else None)
+    return {p.name: transport.declare_parameter(p.name, defaults.get(p.name, p.default), p.kind,
+                                                p.full_description, p.read_only, p.descriptor_range)
             for p in table}
-
-
-def table_defaults(table: Sequence[Param]) -> Dict[str, Any]:
-    """name -> default of every parameter of ``table``."""
-    return {p.name: p.default for p in table}

@@ -16,13 +16,9 @@ import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
-
 from ..config_files import load_parameters, load_yaml_text
 from ..errors import ConfigError, InputError
-
-#: ROS 2 parameter type names (rcl_interfaces/ParameterType).
-PARAMETER_TYPES = ('bool', 'integer', 'double', 'string', 'byte_array', 'bool_array',
-                   'integer_array', 'double_array', 'string_array')
+from ..parameter_table import PARAMETER_TYPES, type_of  # noqa: F401 - re-exported for the backends
 
 
 @dataclass(frozen=True)
@@ -71,30 +67,6 @@ def outside_range(name: str, value: Any, range_: Optional[Tuple[float, float]]) 
 
 
 OnSetCallback = Callable[[Mapping[str, Any]], Union[SetParametersResult, Tuple[bool, str], bool]]
-
-
-def type_of(value: Any) -> str:
-    """ROS parameter type name of a Python value; InputError for unsupported values."""
-    if isinstance(value, bool):
-        return 'bool'
-    if isinstance(value, int):
-        return 'integer'
-    if isinstance(value, float):
-        return 'double'
-    if isinstance(value, str):
-        return 'string'
-    if isinstance(value, (bytes, bytearray)):
-        return 'byte_array'
-    if hasattr(value, 'tolist') and not isinstance(value, (list, tuple)):
-        value = value.tolist()
-    if isinstance(value, (list, tuple)) and value:
-        kinds = {type_of(v) for v in value}
-        if kinds <= {'integer', 'double'} and 'double' in kinds:
-            return 'double_array'
-        if len(kinds) == 1 and next(iter(kinds)) in ('bool', 'integer', 'double', 'string'):
-            return next(iter(kinds)) + '_array'
-    raise InputError('parameter value', value, 'bool, int, float, str, bytes or a non-empty '
-                     'homogeneous list of bool/int/float/str')
 
 
 def coerce(name: str, value: Any, expected: str) -> Any:
