@@ -27,7 +27,7 @@ def simulate(setup, seconds, with_surface, rate=None):
     K = trial_stiffness(setup, 'III')
     eq, preset = trial_references(setup, K, True)
     world = setup.world if rate is None else replace(setup.world, sim=replace(setup.world.sim, rate_hz=rate))
-    sim = build_sim(world, setup.chain, setup.params, setup.plane)
+    sim = build_sim(world, setup.chain, setup.links, setup.params, setup.plane)
     if not with_surface:
         sim.surface = None
     N = eq.shape[0]

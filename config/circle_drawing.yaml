@@ -21,7 +21,7 @@ stiffness_optimizer:
     sigma_ratio: 10.0                # sigma_max / sigma_min of Sigma_d (eq. (17))
     sigma_min_n_per_m: 0.0           # 0 = fitted to the feasible optimum
     objective: sec_beta              # sec_beta (seed 000 eq. (20)) | drawing_error (doc/stiffness_design.md)
-    world_config: ''                 # drawing_error: surface statistics, masses, pen ('' = config/vsa_cube_sim.yaml)
+    world_config: ''                 # drawing_error: surface statistics, gravity, pen ('' = config/vsa_cube_sim.yaml)
     vsa_config: ''                   # drawing_error: module springs ('' = config/vsa_cube.yaml)
 
 preset_lookup:
@@ -42,13 +42,13 @@ module_bridge:
     module_timeout_s: 0.5            # no measurement for this long (node clock) -> module ERROR
     diagnostics_period_s: 0.5
     vsa_config: ''
-    arm_config: ''
-    world_config: ''                 # link masses and gravity for the compensation ('' = config/vsa_cube_sim.yaml)
+    arm_config: ''                   # chain and link masses ('' = config/vsa_cubebot_arm.yaml)
+    world_config: ''                 # gravity vector for the compensation ('' = config/vsa_cube_sim.yaml)
 
 vsa_cube_sim:
   ros__parameters:
-    # The simulated world's physics (pen, surface, contact, gravity, link masses, module servos,
-    # solver) is config/vsa_cube_sim.yaml (same node key, loaded as the defaults of these
+    # The simulated world's physics (pen, surface, contact, gravity, module servos, solver; the link
+    # masses are the arm's: arm_config) is config/vsa_cube_sim.yaml (same node key, the defaults of these
     # parameters); any of its keys may be overridden here. Graph-level settings:
     world_config: ''
     arm_config: ''

@@ -1,7 +1,8 @@
 # The simulated drawing world of seed 000 (vsa_cube_sim node, experiments/drawing_trials.py).
 # ROS 2 parameter YAML. Lengths in mm and angles in degrees here (as in the paper); converted to
 # SI once, at load (vsa_cubebot_control/sim/world.py). The arm (DH, circle, plane) comes from
-# config/vsa_cubebot_arm.yaml and the modules (springs, presets) from config/vsa_cube.yaml.
+# config/vsa_cubebot_arm.yaml (with the link masses) and the modules (springs, presets) from
+# config/vsa_cube.yaml.
 # Every default is explained in doc/simulation.md ("Defaults and why").
 vsa_cube_sim:
   ros__parameters:
@@ -30,12 +31,6 @@ vsa_cube_sim:
     gravity:
       enabled: true
       vector: [0.0, -9.81, 0.0]    # m/s^2, base frame: up = +y0 = drawing-plane normal
-    links:                         # assumed masses (no source gives the VSA-Cube's), see docs
-      mass_kg: [0.20, 0.20, 0.25, 0.25]
-      # centre of mass of link i in DH frame i, mm (x, y, z per link): module 2 at the shoulder,
-      # module 3 40 mm along the upper arm, module 4 at the elbow, gripper module + pen 50 mm
-      # before the pen tip along the forearm
-      com_mm: [0.0, 0.0, 0.0,  0.0, 0.0, 40.0,  0.0, 0.0, 0.0,  -50.0, 0.0, 0.0]
     module_servo:
       bandwidth_hz: 8.0            # first-order motor position loop (assumed)
       speed_limit_rad_s: 6.0       # motor speed limit (assumed)

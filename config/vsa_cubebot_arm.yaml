@@ -15,6 +15,14 @@
       # config/vsa_cube.yaml (the same keys the preset lookup reads). Per-joint override:
       # stiffness_min: [3.35, 3.35, 3.35, 3.35]
       # stiffness_max: [11.59, 11.59, 11.59, 11.59]
+      links:                        # assumed masses (no source gives the VSA-Cube's), see doc/simulation.md;
+                                    # read by the simulator, the module bridge (gravity compensation on the
+                                    # real arm too), the drawing-error objective and the URDF
+        mass_kg: [0.20, 0.20, 0.25, 0.25]
+        # centre of mass of link i in DH frame i, mm (x, y, z per link): module 2 at the shoulder,
+        # module 3 40 mm along the upper arm, module 4 at the elbow, gripper module + pen 50 mm
+        # before the pen tip along the forearm
+        com_mm: [0.0, 0.0, 0.0,  0.0, 0.0, 40.0,  0.0, 0.0, 0.0,  -50.0, 0.0, 0.0]
     circle:
       centre_mm: [265.0, 0.0, 0.0]    # p_c of seed 000, base frame
       radius_mm: 45.0

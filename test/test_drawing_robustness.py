@@ -35,7 +35,7 @@ def test_normal_force_model_matches_the_simulator_on_a_flat_surface(setup, model
     s2 = replace(setup, world=world)
     flat = WavySurface(0.0, 0.0286, h)      # zero waviness: the plane h above the reference
     x = design_stiffness(s2, 'III-paper', model)
-    sim = build_sim(world, s2.chain, s2.params, s2.plane, surface=flat)
+    sim = build_sim(world, s2.chain, s2.links, s2.params, s2.plane, surface=flat)
     run = run_trial(s2, 'III-paper', stiffness=x, sim=sim, laps=1)
     d = s2.design
     geom = drawing_geometry_along(s2.chain, d.q, s2.plane.normal, model.pen_radius, model.links, model.gravity,

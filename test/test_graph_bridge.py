@@ -157,7 +157,7 @@ def test_bridge_gravity_compensation_balances_gravity_and_can_be_switched_off(en
     module issue; gravity torque as dV/dq by finite differences of the potential); off: eq = q."""
     from vsa_cubebot_control.arm.gravity import gravity_potential
     from vsa_cubebot_control.config_files import load_parameters, share_file
-    from vsa_cubebot_control.design_setup import load_chain
+    from vsa_cubebot_control.design_setup import load_chain, load_links
     from vsa_cubebot_control.sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
     from vsa_cubebot_control.vsa import elastic
     from vsa_cubebot_control.vsa.module_config import load_vsa_config
@@ -180,10 +180,10 @@ def test_bridge_gravity_compensation_balances_gravity_and_can_be_switched_off(en
     assert code == 0 and 'Traceback' not in err, err[-2000:]
     path = str(share_file(CONFIG_FILE))
     world = world_config_from_parameters(load_parameters(path, NODE_NAME), path)
-    chain = load_chain()
+    chain, links = load_chain(), load_links()      # the arm config's link masses, as the bridge reads them
     h = 1e-6
-    g = np.array([(gravity_potential(chain, world.links, q0 + h * e, world.sim.gravity)
-                   - gravity_potential(chain, world.links, q0 - h * e, world.sim.gravity)) / (2 * h)
+    g = np.array([(gravity_potential(chain, links, q0 + h * e, world.sim.gravity)
+                   - gravity_potential(chain, links, q0 - h * e, world.sim.gravity)) / (2 * h)
                   for e in np.eye(4)])
     assert np.abs(g).max() > 0.3  # the arm's weight matters here (Nm)
     eq, preset = on[:4], on[4:]

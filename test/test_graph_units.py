@@ -104,6 +104,9 @@ def test_planning_node_tables_agree_with_the_graph_yaml(node):
     module = importlib.import_module(f'vsa_cubebot_control.nodes.{node}')
     yaml_values = load_parameters(share_file('config/circle_drawing.yaml'), node)
     for p in module.PARAMETERS:
+        if p.default_from:        # the arm config's value (the graph YAML repeats config/vsa_cubebot_arm.yaml's)
+            assert p.name in yaml_values and p.descriptor_range is None, p
+            continue
         assert yaml_values.get(p.name, p.default) == p.default, p
         # config files are read at start; the optimiser's objective is the one run-time entry of a table
         assert p.read_only == p.name.endswith('_config'), p

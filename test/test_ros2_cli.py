@@ -111,7 +111,7 @@ READ_ONLY_CALLS = [
     ('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length'),
     ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
     ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
-    ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', '--no-daemon'),
+    ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
     ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
@@ -242,7 +242,7 @@ def test_param_list_get_describe(graph):
     listed, got, described = parallel(
         lambda: graph.cli('param', 'list', '/cartesian_stiffness_servo', '--no-daemon').stdout,
         lambda: graph.cli('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon').stdout,
-        lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm',
+        lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider',
                           '--no-daemon').stdout)
     names = set(listed.split())
     assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
@@ -250,6 +250,11 @@ def test_param_list_get_describe(graph):
     assert got.strip() == "String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', 'joint7']", got
     assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), described
     assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
+    # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
+    assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n', described), \
+        described
+    assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n\s+Max value: 1000000\n',
+                     described), described
 
 
 def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):

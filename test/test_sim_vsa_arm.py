@@ -38,7 +38,7 @@ def plan():
 def _sim(world, plan, surface=None, **changes):
     cfg, _ = plan
     w = replace(world, sim=replace(world.sim, **changes)) if changes else world
-    return VsaArmSim(cfg.chain, w.links, [PARAMS_A] * 4, surface, PlaneFrame.from_circle(cfg.task), w.sim)
+    return VsaArmSim(cfg.chain, cfg.links, [PARAMS_A] * 4, surface, PlaneFrame.from_circle(cfg.task), w.sim)
 
 
 def test_config_defaults_are_the_papers(world):
@@ -78,18 +78,17 @@ def test_unloaded_arm_rests_at_its_equilibrium(world, plan):
 
 def test_free_compliant_arm_sags_as_the_elastic_model_predicts(world, plan):
     cfg, design = plan
-    light = LinkInertia(world.links.masses * 0.05, world.links.coms)   # small deflection
-    w = replace(world, links=light)
-    sim = VsaArmSim(cfg.chain, light, [PARAMS_A] * 4, None, PlaneFrame.from_circle(cfg.task), w.sim)
+    light = LinkInertia(cfg.links.masses * 0.05, cfg.links.coms)   # small deflection
+    sim = VsaArmSim(cfg.chain, light, [PARAMS_A] * 4, None, PlaneFrame.from_circle(cfg.task), world.sim)
     q0 = design.q[0]
     preset = np.full(4, P_SOFT)
     s = sim.reset(q0, preset)
-    g = gravity_torque(cfg.chain, light, q0, w.sim.gravity)          # numpy chain, not Pinocchio
+    g = gravity_torque(cfg.chain, light, q0, world.sim.gravity)          # numpy chain, not Pinocchio
     sigma = 2 * A * K * np.cosh(A * preset)                          # = 3.35 Nm/rad
     assert sigma == pytest.approx(np.full(4, 3.35))
     h = 1e-6
-    G = np.column_stack([(gravity_torque(cfg.chain, light, q0 + h * e, w.sim.gravity)
-                          - gravity_torque(cfg.chain, light, q0 - h * e, w.sim.gravity)) / (2 * h) for e in np.eye(4)])
+    G = np.column_stack([(gravity_torque(cfg.chain, light, q0 + h * e, world.sim.gravity)
+                          - gravity_torque(cfg.chain, light, q0 - h * e, world.sim.gravity)) / (2 * h) for e in np.eye(4)])
     expected = -np.linalg.solve(np.diag(sigma) + G, g)               # first order in the load
     assert np.max(np.abs(expected)) > 5e-3                           # a visible sag
     assert s.q - q0 == pytest.approx(expected, rel=0.03, abs=2e-5)
@@ -106,7 +105,7 @@ def test_gravity_compensation_removes_the_sag(world, plan):
         s = sim.reset(q0, preset)
         sag = np.linalg.norm(s.pen_tip - design.positions[0])
         assert sag > 0.02                                            # centimetres at the pen
-        g = gravity_torque(cfg.chain, world.links, q0, world.sim.gravity)
+        g = gravity_torque(cfg.chain, cfg.links, q0, world.sim.gravity)
         eq = gravity_compensated_equilibrium(PARAMS_A, q0, preset, g)
         s = sim.reset(eq, preset)
         assert np.linalg.norm(s.pen_tip - design.positions[0]) < 1e-6
@@ -129,7 +128,7 @@ def _run(sim, design, eq, preset, seconds):
 def _references(world, plan, stiff):
     cfg, design = plan
     preset = np.tile(np.where(stiff, P_STIFF, P_SOFT), (design.q.shape[0], 1))
-    g = gravity_torque(cfg.chain, world.links, design.q, world.sim.gravity)
+    g = gravity_torque(cfg.chain, cfg.links, design.q, world.sim.gravity)
     return gravity_compensated_equilibrium(PARAMS_A, design.q, preset, g), preset
 
 
@@ -226,7 +225,7 @@ def test_module_that_stops_answering_holds_its_motors(world, plan):
 
 def test_state_has_what_the_node_publishes(world, plan):
     _, design = plan
-    sim = build_sim(world, plan[0].chain, [PARAMS_A] * 4, PlaneFrame.from_circle(plan[0].task))
+    sim = build_sim(world, plan[0].chain, plan[0].links, [PARAMS_A] * 4, PlaneFrame.from_circle(plan[0].task))
     s = sim.reset(design.q[0], np.full(4, 0.5))
     s = sim.step()
     assert s.q.shape == (4,) and s.dq.shape == (4,) and s.theta.shape == (4, 2) and s.dtheta.shape == (4, 2)

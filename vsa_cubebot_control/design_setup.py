@@ -17,6 +17,7 @@ import numpy as np
 
 from .arm.circle import CircleTask
 from .arm.dh import DHChain
+from .arm.gravity import LinkInertia
 from .config_files import load_parameters, require, share_file
 from .errors import ConfigError, InputError
 from .sim.world import CONFIG_FILE as SIM_CONFIG_FILE, NODE_NAME as SIM_NODE_NAME, world_config_from_parameters
@@ -25,6 +26,7 @@ from .stiffness.joint import StiffnessBounds
 from .vsa.module_config import load_vsa_config
 
 ARM_CONFIG = 'config/vsa_cubebot_arm.yaml'
+LINKS_PREFIX = 'arm.links.'
 NODE_NAME = 'trajectory_planner'
 
 PathLike = Union[str, Path]
@@ -45,6 +47,9 @@ class DesignConfig:
     #: The module configuration (``config/vsa_cube.yaml``) the bounds were read from (None = the
     #: installed one); :func:`~.circle_design.design_circle` looks the presets up in the same file.
     vsa_cube_path: Optional[str] = None
+    #: Link masses and centres of mass (``arm.links.*``), the arm's own facts: the simulator, the
+    #: module bridge's gravity compensation and the drawing-error objective read them from here.
+    links: Optional[LinkInertia] = None
 
     @property
     def lower(self) -> np.ndarray:
@@ -66,6 +71,20 @@ def load_chain(path: Optional[PathLike] = None) -> DHChain:
     """The DH chain of ``path`` (default: the installed ``config/vsa_cubebot_arm.yaml``)."""
     params, source = _params(path)
     return _chain(params, source)
+
+
+def load_links(path: Optional[PathLike] = None) -> LinkInertia:
+    """The link inertia (``arm.links.mass_kg`` / ``com_mm``) of ``path`` (default: the installed
+    ``config/vsa_cubebot_arm.yaml``), one link per joint of its chain."""
+    params, source = _params(path)
+    return _links(params, source, _chain(params, source).n)
+
+
+def _links(params: Mapping[str, Any], source: str, n: int) -> LinkInertia:
+    links = LinkInertia.from_parameters(params, source, prefix=LINKS_PREFIX)
+    if links.n != n:
+        raise ConfigError(source, f'"{LINKS_PREFIX}mass_kg" has {links.n} masses, the arm has {n} joints')
+    return links
 
 
 def _chain(params: Mapping[str, Any], source: str) -> DHChain:
@@ -130,7 +149,8 @@ def load_design_config(path: Optional[PathLike] = None,
         if 'stiffness_design.friction_coefficient' in params else 0.0
     return DesignConfig(chain=chain, task=task, bounds=bounds, sigma_ratio=ratio,
                         sigma_min=sigma_min, contact_force=force, friction=mu, source=source,
-                        vsa_cube_path=str(vsa_cube_path) if vsa_cube_path is not None else None)
+                        vsa_cube_path=str(vsa_cube_path) if vsa_cube_path is not None else None,
+                        links=_links(params, source, chain.n))
 
 
 @dataclass(frozen=True)
@@ -148,10 +168,10 @@ class DrawingModel:
 
 
 def load_drawing_model(world_config: Optional[PathLike] = None, vsa_cube_path: Optional[PathLike] = None,
-                       mass_error_std: float = 0.0) -> DrawingModel:
+                       mass_error_std: float = 0.0, arm_config: Optional[PathLike] = None) -> DrawingModel:
     """The drawing-error model from ``config/vsa_cube_sim.yaml`` (surface statistics W_h, W_s,
-    reference height, friction, link masses, gravity, pen radius; default: the installed file) and
-    ``config/vsa_cube.yaml`` (spring a per joint module). The surface's placement (phase, angle)
+    reference height, friction, gravity, pen radius; default: the installed file),
+    ``config/vsa_cubebot_arm.yaml`` (link masses) and ``config/vsa_cube.yaml`` (spring a per joint module). The surface's placement (phase, angle)
     is not used: the planner does not know it. Without gravity compensation the model's gravity
     terms still describe the loaded springs, but the sag itself is not modelled (a ConfigError
     says so)."""
@@ -171,6 +191,6 @@ def load_drawing_model(world_config: Optional[PathLike] = None, vsa_cube_path: O
         raise ConfigError(str(path), str(exc)) from None
     specs = load_vsa_config(vsa_cube_path).joint_modules()
     a = np.array([0.5 * (m.params.a1 + m.params.a2) for m in specs])
-    return DrawingModel(links=world.links, gravity=tuple(world.sim.gravity), spring_a=a,
+    return DrawingModel(links=load_links(arm_config), gravity=tuple(world.sim.gravity), spring_a=a,
                         pen_radius=float(world.sim.pen_radius), loads=loads,
                         gravity_compensation=world.gravity_compensation)

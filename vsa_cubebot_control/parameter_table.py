@@ -46,6 +46,8 @@ def type_of(value: Any) -> str:
 
 
 def _number_text(x: float) -> str:
+    if isinstance(x, int):
+        return str(x)
     return 'inf' if x == math.inf else '-inf' if x == -math.inf else f'{x:g}'
 
 
@@ -77,12 +79,11 @@ class Param:
 
     @property
     def interval(self) -> str:
-        """The range as an interval, '(0, 5]' or '[1, 10000]'; '' without a range."""
+        """The range as an interval, '(0, 5]' or '[1, 10000]' ('(0, inf]': inf itself is accepted); '' without one."""
         if self.range is None:
             return ''
         lo, hi = self.range
-        return ('(' if self.exclusive_min else '[') + f'{_number_text(lo)}, {_number_text(hi)}' + \
-            (')' if hi == math.inf else ']')
+        return ('(' if self.exclusive_min else '[') + f'{_number_text(lo)}, {_number_text(hi)}]'
 
     @property
     def descriptor_range(self) -> Optional[Tuple[float, float]]:
@@ -184,3 +185,43 @@ class ParameterTable:
 def table_defaults(table: Sequence[Param]) -> Dict[str, Any]:
     """name -> default of every parameter of ``table``."""
     return {p.name: p.default for p in table}
+
+
+def _yaml_text(value: Any) -> str:
+    """A value as it would be written in a ROS 2 parameter YAML file."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return '.nan' if math.isnan(value) else '.inf' if value == math.inf else '-.inf' if value == -math.inf \
+            else repr(value)
+    if isinstance(value, str):
+        return value if value else "''"
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_yaml_text(v) for v in value) + ']'
+    return repr(value)
+
+
+def _cell(text: str) -> str:
+    return text.replace('|', '\\|').replace('\n', ' ')
+
+
+def markdown_page(node: str, table: Sequence[Param], source: str) -> str:
+    """The ``msg_docs/parameters/<node>.md`` page of a node's table (``source``: where the table is)."""
+    lines = [f'# `{node}` parameters', '',
+             f'Generated from `{source}` by `tools/gen_param_docs.py`; do not edit by hand '
+             '(`test/test_params_docs.py` fails when this page and the table disagree). The node declares each '
+             'parameter from that table: `ros2 param describe` shows the type, the description (unit, range, '
+             "'read at start only') and, for a number, the range as `FloatingPointRange` / `IntegerRange`. "
+             "A range's open end `(` is refused with the table's reason (the descriptor's range is inclusive). "
+             'Read-only parameters are read at start only (set them in the parameter file or with `-p`).', '',
+             '| name | type | default | range | unit | read-only | description |', '|---|---|---|---|---|---|---|']
+    for p in table:
+        if p.default_from:
+            default = f'from {p.default_from}' + ('' if p.default is None else
+                                                  f' (the core without one: `{_yaml_text(p.default)}`)')
+        else:
+            default = f'`{_yaml_text(p.default)}`'
+        rng = p.interval and (('each ' if p.kind.endswith('_array') else '') + p.interval)
+        lines.append('| ' + ' | '.join(_cell(x) for x in (f'`{p.name}`', p.kind, default, rng, p.unit,
+                                                           'yes' if p.read_only else '', p.description)) + ' |')
+    return '\n'.join(lines) + '\n'

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Optional
 
 from .config_files import load_parameters, read_yaml, share_file
-from .design_setup import load_chain
+from .design_setup import load_chain, load_links
 from .servo.urdf_gen import vsa_cubebot_urdf
 from .sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
 from .vsa.module_config import load_vsa_config
@@ -28,10 +28,11 @@ def vsa_cubebot_urdf_text(root: Optional[Path] = None) -> str:
         return Path(root) / rel if root is not None else share_file(rel)
 
     chain = load_chain(path('config/vsa_cubebot_arm.yaml'))
+    links = load_links(path('config/vsa_cubebot_arm.yaml'))
     world_file = path(CONFIG_FILE)
     world = world_config_from_parameters(load_parameters(world_file, NODE_NAME), str(world_file),
                                          base_dir=world_file.parent)
     modules = load_vsa_config(path('config/vsa_cube.yaml')).joint_modules()
     geometry = read_yaml(path('config/arm_models.yaml'))['vsa_cubebot']
-    return vsa_cubebot_urdf(chain, world.links, geometry, world.sim.pen_radius,
+    return vsa_cubebot_urdf(chain, links, geometry, world.sim.pen_radius,
                             [m.position_limit for m in modules][:chain.n], world.sim.servo_speed_limit)

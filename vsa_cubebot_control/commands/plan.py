@@ -30,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_design_config(args.config)
     design = design_circle(cfg, points=args.points, contact_force=args.contact_force, friction=args.friction)
     if args.objective != 'sec_beta':
-        design = with_objective(design, cfg.chain, args.objective, load_drawing_model(args.world_config))
+        model = load_drawing_model(args.world_config, arm_config=args.config)
+        design = with_objective(design, cfg.chain, args.objective, model)
     if args.json:
         text = json.dumps(design.plan(), indent=1, allow_nan=False)   # strict JSON, built before writing
         try:

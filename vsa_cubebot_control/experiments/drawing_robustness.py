@@ -188,7 +188,7 @@ def _worker_run(surface: EvalSurface, name: str, stiffness: np.ndarray, laps: in
 
 def _simulate(setup: DrawingSetup, surface: EvalSurface, name: str, stiffness: np.ndarray, laps: int) -> Dict[str, Any]:
     """One design on one surface: metrics (or the reason the simulator stopped)."""
-    sim = build_sim(setup.world, setup.chain, setup.params, setup.plane,
+    sim = build_sim(setup.world, setup.chain, setup.links, setup.params, setup.plane,
                     surface=surface.height_map(setup.world.reference_height))
     try:
         run = run_trial(setup, name, stiffness=stiffness, sim=sim, laps=laps)

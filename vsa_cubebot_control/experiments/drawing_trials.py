@@ -54,6 +54,7 @@ class DrawingSetup:
     modules: Tuple[Any, ...]          # vsa ModuleSpec per joint (params, lookup)
     world: WorldConfig
     plane: PlaneFrame
+    links: Any                        # LinkInertia of the arm (arm config's arm.links.*)
     period: float                     # s
     laps: int = 2
 
@@ -77,7 +78,7 @@ def load_setup(sim_config: Optional[PathLike] = None, arm_config: Optional[PathL
         raise InputError('vsa_cube.joint_module_ids', len(modules), f'{cfg.chain.n} modules, one per joint')
     plane = PlaneFrame.from_circle(cfg.task)
     return DrawingSetup(design=design, chain=cfg.chain, modules=tuple(modules), world=world, plane=plane,
-                        period=float(cfg.task.period), laps=laps)
+                        links=cfg.links, period=float(cfg.task.period), laps=laps)
 
 
 def trial_stiffness(setup: DrawingSetup, name: str) -> np.ndarray:
@@ -111,7 +112,7 @@ def trial_references(setup: DrawingSetup, stiffness: np.ndarray, gravity_compens
     the module beyond it) instead of the datasheet stiffness at zero load.
     """
     q = setup.design.q
-    g = gravity_torque(setup.chain, setup.world.links, q, setup.world.sim.gravity)
+    g = gravity_torque(setup.chain, setup.links, q, setup.world.sim.gravity)
     if load_aware:
         presets = np.column_stack([np.asarray(m.lookup.preset_under_load(stiffness[:, j], -g[:, j]).preset,
                                               dtype=float) for j, m in enumerate(setup.modules)])
@@ -193,7 +194,7 @@ def run_trial(setup: DrawingSetup, name: str, reference_height: Optional[float] 
     K = trial_stiffness(setup, name) if stiffness is None else np.asarray(stiffness, dtype=float)
     eq_plan, preset_plan = trial_references(setup, K, comp, load_aware)
     if sim is None:
-        sim = build_sim(setup.world, setup.chain, setup.params, setup.plane, ref)
+        sim = build_sim(setup.world, setup.chain, setup.links, setup.params, setup.plane, ref)
     dt = sim.dt
     steps = int(round((laps * setup.period if duration is None else duration) / dt))
     if steps < 1:
@@ -270,7 +271,7 @@ def experimenter_reference_height(setup: DrawingSetup, name: str = 'III', gravit
     Without gravity compensation the sagging arm's path is lower, so the reference comes out higher.
     """
     comp = setup.world.gravity_compensation if gravity_compensation is None else bool(gravity_compensation)
-    sim = build_sim(setup.world, setup.chain, setup.params, setup.plane)
+    sim = build_sim(setup.world, setup.chain, setup.links, setup.params, setup.plane)
     surface0 = make_surface(setup.world.surface, 0.0)
     sim.surface = None
     K = trial_stiffness(setup, name)
@@ -322,7 +323,7 @@ def gravity_sag_effect(setup: DrawingSetup, names: Sequence[str] = ('I', 'II', '
         row: Dict[str, float] = {'trial': name}
         for comp in (False, True):
             eq, pr = trial_references(setup, K, comp)
-            sim = build_sim(setup.world, setup.chain, setup.params, setup.plane, surface=None)
+            sim = build_sim(setup.world, setup.chain, setup.links, setup.params, setup.plane, surface=None)
             sim.surface = None
             s = sim.reset(eq[0], pr[0], q_guess=setup.design.q[0])
             d = s.pen_tip - p0

@@ -38,7 +38,8 @@ import numpy as np
 from ..bags.extract import joint_state_message, stamped_message
 from ..config_files import load_parameters, share_file
 from ..design_setup import load_design_config
-from ..errors import ConfigError, VsaCubebotError
+from ..errors import VsaCubebotError
+from ..parameter_table import Param, ParameterTable
 from ..sim.world import CONFIG_FILE, NODE_NAME, make_surface, world_config_from_parameters
 from ..stiffness.conservative import fit_sigma_scale
 from ..stiffness.joint import congruence
@@ -46,6 +47,7 @@ from ..stiffness.workspace import optimal_sigma
 from ..vsa import elastic
 from ..vsa.module_config import load_vsa_config
 from ..transport import QoS, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import (Header, JointState, JointTrajectory, Marker, MarkerArray, Path, PointStamped, TFMessage,
                                   Time, Vector3Stamped, WrenchStamped, vector3_stamped_bytes)
 from ..viz import geometry
@@ -58,6 +60,25 @@ from .state_publisher import transform_msg
 PLANE_FRAME = 'drawing_plane'
 SCENE_TOPIC = '/drawing_markers/scene'
 LIVE_TOPIC = '/drawing_markers/live'
+#: The node's parameters, the one source (msg_docs/parameters/drawing_markers.md).
+PARAMETERS = ParameterTable('drawing_markers', (
+    Param('arm_config', '', "arm / circle / design file ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
+    Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),
+    Param('world_config', '', "simulated world whose surface is drawn ('' = installed config/vsa_cube_sim.yaml)",
+          read_only=True),
+    Param('reference_height_mm', None, 'commanded pen tip above the surface mean plane, as given to vsa_cube_sim',
+          'mm', type='double', read_only=True, default_from="world_config's reference_height_mm"),
+    Param('publish_rate_hz', 20.0, 'live markers per second of sim time', 'Hz', range=(0.0, 1e6), exclusive_min=True,
+          read_only=True),
+    Param('ellipsoid_points', 12, 'planned / desired stiffness ellipsoids along the circle', range=(1, 10_000),
+          read_only=True),
+    Param('ellipsoid_scale_mm', 1.0, 'ellipsoid semi-axis = this x sqrt(stiffness eigenvalue in N/m)', 'mm',
+          range=(0.0, 1e6), exclusive_min=True, read_only=True),
+    Param('force_scale_mm_per_n', 50.0, 'contact-force arrow length per newton', 'mm/N', range=(0.0, 1e6),
+          read_only=True),
+    Param('surface_half_size_mm', 75.0, 'surface marker half width', 'mm', range=(0.0, 1e6), read_only=True),
+    Param('surface_cells', 24, 'surface grid cells per side', range=(1, 400), read_only=True),
+))
 ERROR_TOPIC = '/drawing_markers/tracking_error'
 DESIRED = color(0.1, 0.1, 0.1, 1.0)
 SURFACE = color(0.85, 0.80, 0.65, 0.85)
@@ -71,33 +92,25 @@ FORCE = color(0.85, 0.0, 0.6, 1.0)
 class DrawingMarkers:
     def __init__(self, transport: Transport) -> None:
         t = self.t = transport
-        dp = t.declare_parameter
-        cfg = load_design_config(dp('arm_config', '', read_only=True) or None)
+        files = declare_table(t, [PARAMETERS['arm_config'], PARAMETERS['vsa_config'], PARAMETERS['world_config']])
+        cfg = load_design_config(files['arm_config'] or None)
         self.chain, self.task, self.sigma_ratio = cfg.chain, cfg.task, cfg.sigma_ratio
         self.sigma_min = cfg.sigma_min
         self.n = self.chain.n
-        vsa = load_vsa_config(dp('vsa_config', '', read_only=True) or None)
+        vsa = load_vsa_config(files['vsa_config'] or None)
         self.modules = [m.params for m in vsa.joint_modules()][:self.n]
-        world_file = dp('world_config', '', read_only=True) or str(share_file(CONFIG_FILE))
+        world_file = files['world_config'] or str(share_file(CONFIG_FILE))
         params = load_parameters(world_file, NODE_NAME)
         world = world_config_from_parameters(params, world_file, base_dir=pathlib.Path(world_file).parent)
-        ref_mm = dp('reference_height_mm', float(world.reference_height * 1e3),
-                    description='commanded pen tip above the surface mean plane (mm), as given to vsa_cube_sim',
-                    read_only=True)
-        self.surface = make_surface(world.surface, float(ref_mm) * 1e-3)
-        self.rate = dp('publish_rate_hz', 20.0, description='live markers per second of sim time', read_only=True)
-        self.points = dp('ellipsoid_points', 12, description='ellipsoids along the plan', read_only=True)
-        self.scale = dp('ellipsoid_scale_mm', 1.0, description='ellipsoid semi-axis of a 1 N/m direction (mm)',
-                        read_only=True) * 1e-3
-        self.force_scale = dp('force_scale_mm_per_n', 50.0, description='contact-force arrow length (mm per N)',
-                              read_only=True) * 1e-3
-        self.half = dp('surface_half_size_mm', 75.0, description='surface marker half width (mm)', read_only=True) * 1e-3
-        self.cells = dp('surface_cells', 24, description='surface grid cells per side', read_only=True)
-        for name, v, ok in (('publish_rate_hz', self.rate, self.rate > 0), ('ellipsoid_points', self.points, self.points >= 1),
-                            ('ellipsoid_scale_mm', self.scale, self.scale > 0),
-                            ('surface_cells', self.cells, 1 <= self.cells <= 400)):
-            if not ok:
-                raise ConfigError(f'drawing_markers {name}', f'{v!r} out of range')
+        p = declare_table(t, [q for q in PARAMETERS if q.name not in files],
+                          {'reference_height_mm': float(world.reference_height * 1e3)})
+        self.surface = make_surface(world.surface, float(p['reference_height_mm']) * 1e-3)
+        self.rate = p['publish_rate_hz']
+        self.points = p['ellipsoid_points']
+        self.scale = p['ellipsoid_scale_mm'] * 1e-3
+        self.force_scale = p['force_scale_mm_per_n'] * 1e-3
+        self.half = p['surface_half_size_mm'] * 1e-3
+        self.cells = p['surface_cells']
         self.interval_ns = int(1e9 / self.rate) - 1000
         self.stiff_names = shaft_names(self.n) + stiffness_names(self.n)
         self.state_names = module_state_names(self.n)

@@ -25,7 +25,7 @@ stiffness for every joint turned into presets by the datasheet lookup (the paper
 Gravity compensation (on by default, ``gravity_compensation``): the bridge knows the preset it
 commands, so it is the node that shifts each equilibrium by the springs' sag under the arm's
 weight at that preset (:func:`..vsa.gravity_compensation.gravity_compensated_equilibrium`,
-``g(q)`` from :mod:`..arm.gravity` with the ``links.*`` of the arm config). Computed once per plan
+``g(q)`` from :mod:`..arm.gravity` with the ``arm.links.*`` of the arm config). Computed once per plan
 (vectorised over the points), never in the tick.
 
 Faults: a malformed plan (names, lengths, NaN, times), any command of it outside the module limits
@@ -49,7 +49,7 @@ import numpy as np
 
 from ..arm.gravity import gravity_torque
 from ..config_files import load_parameters, share_file
-from ..design_setup import load_chain
+from ..design_setup import load_chain, load_links
 from ..errors import ConfigError, VsaCubebotError
 from ..sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
 from ..transport import QoS, Transport, run_node
@@ -83,15 +83,16 @@ PARAMETERS = (
           range=(1e-3, 3600.0)),
     Param('diagnostics_period_s', 0.5, 'diagnostics period', 's', range=(1e-2, 3600.0), read_only=True),
     Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),
-    Param('arm_config', '', "arm chain ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
-    Param('world_config', '', "links/gravity ('' = installed config/vsa_cube_sim.yaml)", read_only=True),
+    Param('arm_config', '', "arm chain and link masses ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
+    Param('world_config', '', "gravity vector in the arm's base frame ('' = installed config/vsa_cube_sim.yaml)",
+          read_only=True),
 )
 
 
 class ModuleBridge:
     def __init__(self, transport: Transport) -> None:
-        t = self.t = transport
-        p = declare_table(t, PARAMETERS)
+        tr = self.transport = transport
+        p = declare_table(tr, PARAMETERS)
         self.rate_hz = p['rate_hz']
         if not self.rate_hz > 0:
             raise ConfigError('module_bridge rate_hz', f'{self.rate_hz!r}: must be > 0 Hz')
@@ -116,7 +117,7 @@ class ModuleBridge:
         self._index = {name: k for k, name in enumerate(self.state_names)}
         self._check_fixed(self.fixed)
         self._gravity = None  # (chain, links, params list), loaded on first use
-        self.diag = Diagnostics(t, f'{t.node_name}: playback', period_s=None)
+        self.diag = Diagnostics(tr, f'{tr.node_name}: playback', period_s=None)
         self.diag.set(OK, 'waiting for a preset trajectory')
 
         # plan (raw, as received) and the playable arrays (after override + compensation)
@@ -152,25 +153,25 @@ class ModuleBridge:
         self.rejected_commands = 0                 # interpolated references outside the module limits
         # a measured motor or shaft beyond the motor position limit plus one spring deflection is non-physical
         self._measurement_range = self._position_limits + np.array([s.max_deflection for s in self.specs])
-        self.started_at = t.now()
+        self.started_at = tr.now()
 
-        self.state_pub = t.create_publisher(JointState, JOINT_STATES_TOPIC, QoS.STREAM)
+        self.state_pub = tr.create_publisher(JointState, JOINT_STATES_TOPIC, QoS.STREAM)
         self.driver: ModuleDriver
         if self.mode == 'sim':
-            self.driver = SimModules(self, bool(getattr(t, 'use_sim_time', False)
+            self.driver = SimModules(self, bool(getattr(tr, 'use_sim_time', False)
                                                 or self._param_or('use_sim_time', False)))
         else:
             self.driver = SerialModules(self, self.port, self.baudrate, self.bus_timeout)
-        self.plan_sub = t.create_subscription(JointTrajectory, PLAN_TOPIC, self._on_plan, QoS.PLAN)
-        t.add_on_set_parameters_callback(self._on_set)
+        self.plan_sub = tr.create_subscription(JointTrajectory, PLAN_TOPIC, self._on_plan, QoS.PLAN)
+        tr.add_on_set_parameters_callback(self._on_set)
         self._diag_every = max(1, int(round(self.diag_period * self.rate_hz)))
-        t.create_timer(1.0 / self.rate_hz, self._tick)
-        t.create_timer(1.0, self._slow_check)
+        tr.create_timer(1.0 / self.rate_hz, self._tick)
+        tr.create_timer(1.0, self._slow_check)
 
     # ------------------------------------------------------------------ configuration
     def _param_or(self, name: str, default: Any) -> Any:
         try:
-            return self.t.get_parameter(name)
+            return self.transport.get_parameter(name)
         except VsaCubebotError:
             return default
 
@@ -205,12 +206,13 @@ class ModuleBridge:
         return True, ''
 
     def _load_gravity(self):
-        """Chain, link inertia and gravity vector of the arm (``arm_config``, ``world_config``)."""
+        """Chain and link inertia of the arm (``arm_config``, real or simulated alike) and the gravity
+        vector in its base frame (``world_config``: how the arm stands in the world)."""
         if self._gravity is None:
             path = self.world_config or str(share_file(CONFIG_FILE))
             world = world_config_from_parameters(load_parameters(path, NODE_NAME), path, Path(path).parent)
-            self._gravity = (load_chain(self.arm_config or None), world.links, world.sim.gravity,
-                             [s.params for s in self.specs])
+            arm = self.arm_config or None
+            self._gravity = (load_chain(arm), load_links(arm), world.sim.gravity, [s.params for s in self.specs])
         return self._gravity
 
     def _playable(self, q: np.ndarray, preset: np.ndarray, fixed: float, gravity: bool):
@@ -242,17 +244,17 @@ class ModuleBridge:
             self.diag.reject('preset trajectory', str(exc))
             return
         first = self.plan_t is None
-        phase = self._phase(self.t.now()) if not first else 0.0
+        phase = self._phase(self.transport.now()) if not first else 0.0
         self.plan_t, self.plan_q, self.plan_p = t, q, p
         self._play(eq, preset)
         period = self.period = self.player.period  # the plan holds one period, end point excluded
         self.plans += 1
-        now = self.t.now()
+        now = self.transport.now()
         if first or self.holding:
             phase = self.held_phase if self.holding else 0.0
         self.play_start = now - (phase % period if self.repeat else min(phase, period))
         self.holding = False
-        self.t.logger.info(f'plan {self.plans}: {len(t)} points, period {period:g} s, '
+        self.transport.logger.info(f'plan {self.plans}: {len(t)} points, period {period:g} s, '
                            f'{"fixed stiffness %g Nm/rad" % self.fixed if self.fixed > 0 else "optimised presets"}, '
                            f'gravity compensation {"on" if self.gravity_on else "off"}')
         self.diag.set(OK, f'playing plan {self.plans}', self._diag_values())
@@ -263,7 +265,7 @@ class ModuleBridge:
         """Take the simulator's module states; a module whose values are not finite, or whose positions
         lie beyond the motor position limit plus one spring deflection, is rejected (its last good
         state is kept and it is reported WARN), never forwarded."""
-        now = self.t.now()
+        now = self.transport.now()
         n_pos, n_vel, n_eff = len(msg.position), len(msg.velocity), len(msg.effort)
         new_pos, new_vel, new_eff = self.pos.copy(), self.vel.copy(), self.eff.copy()
         seen = set()
@@ -287,7 +289,7 @@ class ModuleBridge:
                 self.last_bad[i] = now
                 kind = 'non-finite' if not np.all(np.isfinite(new_pos[block])) or not np.all(
                     np.isfinite(new_vel[block])) or not np.all(np.isfinite(new_eff[block])) else 'out-of-range'
-                self.t.logger.warning(f'module {i + 1}: {kind} measurement rejected '
+                self.transport.logger.warning(f'module {i + 1}: {kind} measurement rejected '
                                       f'(position {new_pos[block].tolist()}); keeping its last good state',
                                       throttle_duration_sec=1.0)
                 continue
@@ -323,7 +325,7 @@ class ModuleBridge:
         self._tick_wall.append(time.monotonic())
         if len(self._tick_wall) > 400:
             del self._tick_wall[:200]
-        now = self.t.now()
+        now = self.transport.now()
         if not self.holding or not self._sent_any:
             self._reference(self._phase(now))
         self._send()
@@ -335,7 +337,7 @@ class ModuleBridge:
         problem = command_violation(self._ref[:self.n], self._ref[self.n:], self._position_limits, self._preset_limits)
         if problem:   # never sent: repeat the last reference that passed (plans are checked too, so rare)
             self.rejected_commands += 1
-            self.t.logger.error(f'command not sent: {problem}; holding the last safe reference',
+            self.transport.logger.error(f'command not sent: {problem}; holding the last safe reference',
                                 throttle_duration_sec=1.0)
             if not self._sent_any:
                 return
@@ -349,7 +351,7 @@ class ModuleBridge:
     def take_measurement(self, j: int, positions: np.ndarray) -> None:
         """Module ``j`` answered with motor 1, motor 2 and shaft positions (rad): keep and publish them
         (velocities by difference with its previous answer)."""
-        now = self.t.now()
+        now = self.transport.now()
         dt = now - self.last_seen[j]
         if np.isfinite(dt) and dt > 0:
             self.vel[3 * j:3 * j + 3] = (positions - self.pos[3 * j:3 * j + 3]) / dt
@@ -359,35 +361,35 @@ class ModuleBridge:
         self.fail_count[j] = 0
         names = self.state_names[3 * j:3 * j + 3]
         self.state_pub.publish(joint_state_msg(names, positions, self.vel[3 * j:3 * j + 3], [0.0, 0.0, 0.0],
-                                               self.t.now_msg()))
+                                               self.transport.now_msg()))
 
     def module_failed(self, j: int, reason: str) -> None:
         """Module ``j`` did not answer (``reason``): ERROR after ``bus_failures_for_error`` in a row."""
         self.fail_count[j] += 1
         if self.fail_count[j] >= self.fail_limit and not self.module_error[j]:
-            self.t.logger.error(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=1.0)
+            self.transport.logger.error(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=1.0)
             self.module_error[j] = reason
         elif self.fail_count[j] < self.fail_limit:
-            self.t.logger.warning(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=5.0)
+            self.transport.logger.warning(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=5.0)
 
     # ------------------------------------------------------------------ supervision
     def _slow_check(self) -> None:
         """Hold when the plan's publisher is gone; resume when it is back."""
         if self.eq is None:
-            self._publish_diagnostics(self.t.now())
+            self._publish_diagnostics(self.transport.now())
             return
         publishers = self.plan_sub.get_publisher_count()
         if publishers == 0 and not self.holding:
-            self.held_phase = self._phase(self.t.now())
+            self.held_phase = self._phase(self.transport.now())
             self.holding = True
             self.hold_reason = 'input lost: no publisher of ' + PLAN_TOPIC
-            self.t.logger.warning(f'holding the modules at the last reference sent ({self.hold_reason})')
+            self.transport.logger.warning(f'holding the modules at the last reference sent ({self.hold_reason})')
             self.diag.set(WARN, f'HOLD at last safe reference: {self.hold_reason}', self._diag_values())
-            self._publish_diagnostics(self.t.now())
+            self._publish_diagnostics(self.transport.now())
         elif publishers > 0 and self.holding:
             self.holding = False
-            self.play_start = self.t.now() - self.held_phase
-            self.t.logger.info('plan publisher back: playing again')
+            self.play_start = self.transport.now() - self.held_phase
+            self.transport.logger.info('plan publisher back: playing again')
             self.diag.set(OK, f'playing plan {self.plans}', self._diag_values())
 
     def _diag_values(self) -> Dict[str, object]:
@@ -417,7 +419,7 @@ class ModuleBridge:
         modules = []
         for j, spec in enumerate(self.specs):
             age = now - self.last_seen[j]
-            name = f'{self.t.node_name}: cube{j + 1}'
+            name = f'{self.transport.node_name}: cube{j + 1}'
             hw = f'vsa_cube id {spec.device_id}'
             values = {'age_s': float(age) if np.isfinite(age) else -1.0,
                       'motor_1_rad': self.pos[3 * j], 'motor_2_rad': self.pos[3 * j + 1],

@@ -24,13 +24,32 @@ import numpy as np
 
 from ..config_files import load_parameters, share_file
 from ..errors import VsaCubebotError
+from ..parameter_table import Param, ParameterTable
+from ..servo.parameters import PARAMETERS as SERVO_PARAMETERS
 from ..servo.servo import stiffness_matrix
 from ..transport import QoS, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import Float64MultiArray, Header, MarkerArray, PoseStamped, WrenchStamped
 from ..rotations import matrix_from_wxyz
 from ._markers import arrow, color, delete, stiffness_ellipsoid
 
 TOPIC = '/servo_markers/markers'
+NODE_NAME = 'servo_markers'
+#: The node's parameters, the one source (msg_docs/parameters/servo_markers.md).
+PARAMETERS = ParameterTable(NODE_NAME, (
+    Param('servo', 'cartesian_stiffness_servo', 'servo node name (its topics and its section of servo_config)',
+          read_only=True),
+    Param('servo_config', '', "the servo's parameter file, for its stiffness, error_frame and reference_frame "
+          "until its topics tell ('' = installed config/cartesian_stiffness_servo.yaml)", read_only=True),
+    Param('publish_rate_hz', 20.0, 'markers per second of servo time', 'Hz', range=(0.0, 1e6), exclusive_min=True,
+          read_only=True),
+    Param('ellipsoid_scale_mm', 1.0, 'ellipsoid semi-axis = this x sqrt(stiffness eigenvalue in N/m)', 'mm',
+          range=(0.0, 1e6), exclusive_min=True, read_only=True),
+    Param('force_scale_mm_per_n', 2.0, 'commanded-force arrow length per newton', 'mm/N', range=(0.0, 1e6),
+          exclusive_min=True, read_only=True),
+    Param('axis_length_mm', 100.0, 'target-pose axis arrow length', 'mm', range=(0.0, 1e6), exclusive_min=True,
+          read_only=True),
+))
 AXES = (color(0.9, 0.1, 0.1), color(0.1, 0.8, 0.1), color(0.1, 0.2, 0.9))
 STIFFNESS = color(1.0, 0.55, 0.0, 0.4)
 WRENCH = color(0.85, 0.0, 0.6, 1.0)
@@ -45,23 +64,21 @@ def _pose(msg: PoseStamped):
 class ServoMarkers:
     def __init__(self, transport: Transport) -> None:
         t = self.t = transport
-        dp = t.declare_parameter
-        servo = dp('servo', 'cartesian_stiffness_servo', description='servo node name (its topics)', read_only=True)
-        servo_file = dp('servo_config', '', read_only=True) or str(share_file('config/cartesian_stiffness_servo.yaml'))
+        p = declare_table(t, PARAMETERS)
+        servo = p['servo']
+        servo_file = p['servo_config'] or str(share_file('config/cartesian_stiffness_servo.yaml'))
         servo_params = load_parameters(servo_file, servo)
         self._stiffness_matrix = stiffness_matrix
-        self.K = stiffness_matrix(servo_params.get('stiffness', [1000.0] * 3 + [100.0] * 3))
-        self.error_frame = servo_params.get('error_frame', 'world')
-        self.rate = dp('publish_rate_hz', 20.0, description='markers per second of servo time', read_only=True)
-        self.scale = dp('ellipsoid_scale_mm', 1.0, read_only=True) * 1e-3
-        self.force_scale = dp('force_scale_mm_per_n', 2.0, read_only=True) * 1e-3
-        self.axis = dp('axis_length_mm', 100.0, read_only=True) * 1e-3
-        if not (self.rate > 0 and self.scale > 0 and self.force_scale > 0 and self.axis > 0):
-            raise VsaCubebotError('servo_markers: publish_rate_hz, ellipsoid_scale_mm, force_scale_mm_per_n and '
-                                  'axis_length_mm must be > 0')
+        # what the file does not set: the servo's own defaults (its table)
+        self.K = stiffness_matrix(servo_params.get('stiffness', SERVO_PARAMETERS.default('stiffness')))
+        self.error_frame = servo_params.get('error_frame', SERVO_PARAMETERS.default('error_frame'))
+        self.rate = p['publish_rate_hz']
+        self.scale = p['ellipsoid_scale_mm'] * 1e-3
+        self.force_scale = p['force_scale_mm_per_n'] * 1e-3
+        self.axis = p['axis_length_mm'] * 1e-3
         self.interval_ns = int(1e9 / self.rate) - 1000
         self.target = None
-        self.frame = servo_params.get('reference_frame', 'base_link') or 'base_link'
+        self.frame = servo_params.get('reference_frame', SERVO_PARAMETERS.default('reference_frame')) or 'base_link'
         self.current = None
         self.last_ns: Optional[int] = None
         self.pub = t.create_publisher(MarkerArray, TOPIC, QoS.STREAM)

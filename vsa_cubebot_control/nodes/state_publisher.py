@@ -31,7 +31,9 @@ from typing import List, Optional
 from ..bags.extract import joint_state_message
 from ..config_files import share_file
 from ..errors import ConfigError, VsaCubebotError
+from ..parameter_table import Param, ParameterTable
 from ..transport import QoS, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import (Header, JointState, Quaternion, String, TFMessage, Transform, TransformStamped,
                                   Vector3, tf_message_bytes)
 from ..rotations import quaternion_xyzw
@@ -39,6 +41,14 @@ from ..viz.robot_tree import RobotTree
 from ._diagnostics import OK, Diagnostics
 
 NODE_NAME = 'state_publisher'
+#: The node's parameters (robot_state_publisher's names); the one source, see msg_docs/parameters/.
+PARAMETERS = ParameterTable(NODE_NAME, (
+    Param('robot_description', '', 'URDF text (or set urdf_file)', read_only=True),
+    Param('urdf_file', '', 'URDF path, absolute or relative to the package share directory', read_only=True),
+    Param('publish_frequency', 20.0, 'most /tf messages per second of joint-state time', 'Hz', range=(0.0, 1e6),
+          exclusive_min=True),
+    Param('frame_prefix', '', 'prepended to every frame id', read_only=True),
+))
 
 
 def transform_msg(stamp, parent: str, child: str, T) -> TransformStamped:
@@ -68,15 +78,11 @@ def load_description(text: str, urdf_file: str) -> str:
 class StatePublisher:
     def __init__(self, transport: Transport) -> None:
         t = self.t = transport
-        urdf = load_description(t.declare_parameter('robot_description', '', description='URDF text', read_only=True),
-                                t.declare_parameter('urdf_file', '', description='URDF path (or share-relative)',
-                                                    read_only=True))
+        p = declare_table(t, PARAMETERS)
+        urdf = load_description(p['robot_description'], p['urdf_file'])
         self.tree = RobotTree.from_urdf(urdf)
-        freq = t.declare_parameter('publish_frequency', 20.0, description='most /tf messages per second (Hz)')
-        if not (isinstance(freq, (int, float)) and math.isfinite(freq) and freq > 0):
-            raise ConfigError('state_publisher publish_frequency', f'{freq!r}: must be a finite number > 0 Hz')
-        self.min_interval_ns = int(1e9 / freq) - 1000      # 1 us slack for stamp round-off
-        self.prefix = t.declare_parameter('frame_prefix', '', description='prepended to every frame id', read_only=True)
+        self.min_interval_ns = int(1e9 / p['publish_frequency']) - 1000      # 1 us slack for stamp round-off
+        self.prefix = p['frame_prefix']
         self.last_ns: Optional[int] = None
         self.published = 0
         self.diag = Diagnostics(t, f'{t.node_name}: tf')
@@ -95,11 +101,8 @@ class StatePublisher:
         t.create_serialized_subscription(JointState, '/joint_states', self._on_joint_state, QoS.TF)
 
     def _on_set(self, changes):
-        if 'publish_frequency' in changes:
-            f = changes['publish_frequency']
-            if not (isinstance(f, (int, float)) and math.isfinite(f) and f > 0):
-                return False, f'publish_frequency {f!r}: must be a finite number > 0 Hz'
-            self.min_interval_ns = int(1e9 / f) - 1000
+        if 'publish_frequency' in changes:     # in the table's range (declare_table's guard ran first)
+            self.min_interval_ns = int(1e9 / changes['publish_frequency']) - 1000
         return True, ''
 
     def _on_joint_state(self, data: bytes, _info=None) -> None:

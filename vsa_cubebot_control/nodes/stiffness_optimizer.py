@@ -56,10 +56,16 @@ PARAMETERS = (Param('arm_config', '', "arm / circle / design file ('' = installe
                     read_only=True),
               Param('objective', 'sec_beta', 'joint-stiffness objective: sec_beta (seed 000 eq. (20)) | drawing_error '
                     '(expected squared in-plane pen deflection, doc/stiffness_design.md)'),
-              Param('world_config', '', "drawing_error: simulated world whose surface statistics, masses, friction "
-                    "and pen it assumes ('' = installed config/vsa_cube_sim.yaml)", read_only=True),
+              Param('world_config', '', "drawing_error: simulated world whose surface statistics, friction, "
+                    "gravity and pen it assumes (the link masses: arm_config) ('' = installed config/vsa_cube_sim.yaml)", read_only=True),
               Param('vsa_config', '', "drawing_error: module springs ('' = installed config/vsa_cube.yaml)",
-                    read_only=True))
+                    read_only=True),
+              Param('plane_normal', None, 'drawing-plane normal (must match trajectory_planner circle.plane_normal)',
+                    type='double_array', default_from="arm_config's circle.plane_normal"),
+              Param('sigma_ratio', None, 'sigma_max / sigma_min of Sigma_d (eq. (17)), > 1', type='double',
+                    default_from="arm_config's stiffness_design.sigma_ratio"),
+              Param('sigma_min_n_per_m', None, 'free scale of eq. (17); 0 = fitted to the feasible optimum', 'N/m',
+                    type='double', default_from="arm_config's stiffness_design.sigma_min_n_per_m"))
 
 
 #: Largest |joint angle| (rad) accepted in a plan: the planner's IK gives angles within one turn.
@@ -69,16 +75,20 @@ MAX_JOINT_ANGLE = 2.0 * np.pi
 class StiffnessOptimizer:
     def __init__(self, transport: Transport) -> None:
         self.t = transport
-        table = declare_table(transport, PARAMETERS)
+        table = declare_table(transport, PARAMETERS[:1])
         cfg = load_design_config(table['arm_config'] or None)
         self.chain = cfg.chain
         self.names = list(self.chain.joint_names)
         self.bounds = cfg.bounds
-        self.normal = np.array(transport.declare_parameter('plane_normal', [float(v) for v in cfg.task.normal]))
-        self.sigma_ratio = transport.declare_parameter('sigma_ratio', float(cfg.sigma_ratio))
-        self.sigma_min = transport.declare_parameter('sigma_min_n_per_m', float(cfg.sigma_min))
+        table.update(declare_table(transport, PARAMETERS[1:], {
+            'plane_normal': [float(v) for v in cfg.task.normal], 'sigma_ratio': float(cfg.sigma_ratio),
+            'sigma_min_n_per_m': float(cfg.sigma_min)}))
+        self.normal = np.array(table['plane_normal'])
+        self.sigma_ratio = table['sigma_ratio']
+        self.sigma_min = table['sigma_min_n_per_m']
         self.objective = check_objective(table['objective'])
-        self.model = load_drawing_model(table['world_config'] or None, table['vsa_config'] or None)
+        self.model = load_drawing_model(table['world_config'] or None, table['vsa_config'] or None,
+                                        arm_config=table['arm_config'] or None)
         self.pub = transport.create_publisher(JointTrajectory, OUTPUT_TOPIC, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: stiffness')
         self.diag.set(OK, 'waiting for an equilibrium trajectory')

@@ -48,10 +48,12 @@ import numpy as np
 
 from ..errors import InputError
 from ..output_files import atomic_output
+from ..parameter_table import Param, ParameterTable
 from ..arm_setup import load_arm
 from ..servo.friction import FrictionModel
 from ..sim.torque_arm import TorqueArmSim
 from ..transport import QoS, SetParametersResult, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, Vector3, Wrench,
                                   WrenchStamped)
 from ._diagnostics import OK, WARN, single_status_array
@@ -70,74 +72,104 @@ DIAGNOSTICS_WINDOW = 2000
 #: missed-cycle statistics: a foreign or wrong clock would mark every pending state answered.
 MAX_LABEL_AHEAD_NS = 1_000_000_000
 
+#: Friction parameters, declared only for an arm whose plant friction is viscous + Coulomb + stiction.
+FRICTION_PARAMETERS = ('friction_viscous', 'friction_coulomb', 'friction_stiction')
+#: The node's parameters, the one source (msg_docs/parameters/torque_arm_sim.md).
+PARAMETERS = ParameterTable(NODE_NAME, (
+    Param('arm', 'k1607', "arm model: 'k1607', 'panda' or a section of arm_config", read_only=True),
+    Param('arm_config', '', "arm set-up file in the layout of config/nist_servo.yaml ('' = the installed one)",
+          read_only=True),
+    Param('armature', True, "include the drives' reflected inertia (needed for the paper's joint gains)",
+          read_only=True),
+    Param('joints', None, 'joint names (command order)', type='string_array', read_only=True,
+          default_from='the URDF joint names'),
+    Param('controller_name', 'effort_controller', 'commands come from /<controller_name>/commands', read_only=True),
+    Param('base_frame', 'base_link', 'frame_id of /ft_sensor/wrench', read_only=True),
+    Param('physics_rate_hz', 1000.0, 'physics rate (the sim steps at 1 kHz or faster)', 'Hz',
+          range=(1000.0, 20000.0), read_only=True),
+    Param('publish_rate_hz', None, 'joint-state rate, at most physics_rate_hz', 'Hz', range=(0.0, 20000.0),
+          type='double', exclusive_min=True, read_only=True, default_from='physics_rate_hz'),
+    Param('max_catch_up_steps', 20, 'most physics steps per timer tick', range=(1, 1_000_000), read_only=True),
+    Param('command_timeout', 0.1, 'no command for this long -> zero torque + diagnostic', 's', range=(0.0, math.inf),
+          exclusive_min=True),
+    Param('brake_until_first_command', True, 'hold the joints still until the first command arrives',
+          read_only=True),
+    Param('initial_configuration', 'figure3', 'named start configuration of the arm set-up (config/nist_servo.yaml '
+          'configurations)', read_only=True),
+    Param('initial_positions', [0.0], 'start joint positions; overrides initial_configuration when it has one '
+          'value per joint', 'rad', type='double_array', read_only=True),
+    Param('friction', True, 'simulate joint friction', read_only=True),
+    Param('friction_viscous', None, 'viscous friction per joint', 'Nm s/rad', type='double_array', read_only=True,
+          default_from="the arm set-up's plant friction"),
+    Param('friction_coulomb', None, 'Coulomb friction per joint', 'Nm', type='double_array', read_only=True,
+          default_from="the arm set-up's plant friction"),
+    Param('friction_stiction', None, 'stiction breakaway per joint (paper: ~22 joint 1 .. ~2 joint 7)', 'Nm',
+          type='double_array', read_only=True, default_from="the arm set-up's plant friction (0 without stiction)"),
+    Param('torque_offset', None, 'constant torque added to every command, one per joint', 'Nm',
+          type='double_array', default_from='0.0 for every joint'),
+    Param('clamp_stiffness', [3e6, 3e6, 3e6, 3e5, 3e5, 3e5], 'pedestal clamp stiffness', 'N/m x3, Nm/rad x3',
+          read_only=True),
+    Param('pedestal_clamp', False, 'bolt the tool to the pedestal at its current pose'),
+    Param('latency_file', '', 'write the latency counters and samples (ns, .npz) here at shutdown', read_only=True),
+    Param('latency_skip_s', 1.0, 'latency / missed-cycle bookkeeping starts this long after the first command '
+          '(warm-up)', 's', range=(0.0, math.inf), read_only=True),
+    Param('diagnostics_rate_hz', 2.0, 'diagnostics rate', 'Hz', range=(0.0, 1000.0), exclusive_min=True,
+          read_only=True),
+))
+
 
 class TorqueArmSimNode:
     """Physics on a wall-clock timer, ZOH commands, joint states / F/T out; see the module docstring."""
 
     def __init__(self, transport: Transport) -> None:
         self.t = transport
-        dp = transport.declare_parameter
-        arm = dp('arm', 'k1607', description="arm model: 'k1607', 'panda' or a section of arm_config",
-                 read_only=True)
-        arm_config = dp('arm_config', '', description='arm set-up file in the layout of config/nist_servo.yaml; '
-                        'empty: the installed one', read_only=True)
-        setup = load_arm(arm, path=arm_config or None, armature=dp('armature', True, description='include the drives\' reflected '
-                                          'inertia (needed for the paper\'s joint gains)', read_only=True))
+        # first what the other defaults come from: the arm set-up and the physics rate
+        head = declare_table(transport, [PARAMETERS[name] for name in ('arm', 'arm_config', 'armature',
+                                                                       'physics_rate_hz')])
+        setup = load_arm(head['arm'], path=head['arm_config'] or None, armature=head['armature'])
         robot = setup.robot
         self.n = n = robot.nv
         self._effort_limit = np.where(robot.effort_limit > 0, robot.effort_limit, np.inf)   # Nm; commands beyond: rejected
-        joints = dp('joints', list(robot.joint_names), 'string_array', 'joint names (command order)',
-                    read_only=True)
+        plant = setup.friction
+        own_friction = isinstance(plant, FrictionModel)
+        rate = head['physics_rate_hz']
+        defaults = {'joints': list(robot.joint_names), 'publish_rate_hz': rate, 'torque_offset': [0.0] * n}
+        if own_friction:
+            defaults.update(friction_viscous=[float(v) for v in plant.viscous],
+                            friction_coulomb=[float(v) for v in plant.coulomb],
+                            friction_stiction=[float(v) for v in (plant.stiction if plant.stiction is not None
+                                                                  else np.zeros(n))])
+        p = declare_table(transport, [q for q in PARAMETERS if q.name not in head
+                                      and (own_friction or q.name not in FRICTION_PARAMETERS)], defaults)
+        joints = p['joints']
         if len(joints) != n or len(set(joints)) != n:
             raise InputError('joints', joints, f'{n} distinct joint names')
         self.joints = list(joints)
-        controller = dp('controller_name', 'effort_controller', description='commands come from '
-                        '/<controller_name>/commands', read_only=True)
-        self.base_frame = dp('base_frame', 'base_link', description='frame_id of /ft_sensor/wrench', read_only=True)
-        rate = dp('physics_rate_hz', 1000.0, description='physics rate (Hz, 1000 .. 20000)', read_only=True)
-        if not 1000.0 <= rate <= 20000.0:
-            raise InputError('physics_rate_hz', rate, '1000 .. 20000 Hz (the sim steps at 1 kHz or faster)')
-        pub_rate = dp('publish_rate_hz', rate, description='joint-state rate (Hz, <= physics_rate_hz)',
-                      read_only=True)
-        if not 0 < pub_rate <= rate:
-            raise InputError('publish_rate_hz', pub_rate, f'(0, {rate}] Hz')
-        self.max_catch_up = dp('max_catch_up_steps', 20, description='most physics steps per timer tick',
-                               read_only=True)
-        self.command_timeout = dp('command_timeout', 0.1, description='no command for this long (s) -> zero '
-                                  'torque + diagnostic')
-        self.brake_until_first_command = dp('brake_until_first_command', True, description='hold the joints '
-                                            'still until the first command arrives', read_only=True)
-        config = dp('initial_configuration', 'figure3', description='named start configuration of the arm set-up '
-                    '(' + ', '.join(setup.configurations) + ')', read_only=True)
-        q0 = dp('initial_positions', [0.0], 'double_array', 'start joint positions (rad); overrides '
-                'initial_configuration when it has one value per joint', read_only=True)
+        controller = p['controller_name']
+        self.base_frame = p['base_frame']
+        pub_rate = p['publish_rate_hz']
+        if not pub_rate <= rate:
+            raise InputError('publish_rate_hz', pub_rate, f'(0, {rate}] Hz (at most physics_rate_hz)')
+        self.max_catch_up = p['max_catch_up_steps']
+        self.command_timeout = p['command_timeout']
+        self.brake_until_first_command = p['brake_until_first_command']
+        config = p['initial_configuration']
+        q0 = p['initial_positions']
         if len(q0) == n:
             q_init = np.array(q0, dtype=float)
         elif config in setup.configurations:
             q_init = setup.configurations[config]
         else:
             raise InputError('initial_configuration', config, 'one of ' + ', '.join(setup.configurations))
-        friction = dp('friction', True, description='simulate joint friction', read_only=True)
-        plant = setup.friction
-        if isinstance(plant, FrictionModel):
-            viscous = dp('friction_viscous', [float(v) for v in plant.viscous],
-                         description='viscous friction (Nm s/rad)', read_only=True)
-            coulomb = dp('friction_coulomb', [float(v) for v in plant.coulomb], description='Coulomb friction (Nm)',
-                         read_only=True)
-            stiction = dp('friction_stiction', [float(v) for v in (plant.stiction if plant.stiction is not None
-                                                                   else np.zeros(n))],
-                          description='stiction breakaway (Nm; paper: ~22 joint 1 .. ~2 joint 7)', read_only=True)
-            plant = FrictionModel.create(n, viscous, coulomb, stiction)
-        offset = dp('torque_offset', [0.0] * n, description='constant torque added to every command (Nm)')
-        clamp_k = dp('clamp_stiffness', [3e6, 3e6, 3e6, 3e5, 3e5, 3e5], description='pedestal clamp stiffness '
-                     '(N/m x3, Nm/rad x3)', read_only=True)
-        self.clamp_stiffness = list(clamp_k)
-        clamp = dp('pedestal_clamp', False, description='bolt the tool to the pedestal at its current pose')
-        self.latency_file = dp('latency_file', '', description='write the latency counters and samples (ns, .npz) here at '
-                               'shutdown', read_only=True)
-        self.latency_skip = dp('latency_skip_s', 1.0, description='latency / missed-cycle bookkeeping starts '
-                               'this long after the first command (s; warm-up)', read_only=True)
-        diag_rate = dp('diagnostics_rate_hz', 2.0, description='diagnostics rate (Hz)', read_only=True)
+        friction = p['friction']
+        if own_friction:
+            plant = FrictionModel.create(n, p['friction_viscous'], p['friction_coulomb'], p['friction_stiction'])
+        offset = p['torque_offset']
+        self.clamp_stiffness = list(p['clamp_stiffness'])
+        clamp = p['pedestal_clamp']
+        self.latency_file = p['latency_file']
+        self.latency_skip = p['latency_skip_s']
+        diag_rate = p['diagnostics_rate_hz']
 
         self.sim = TorqueArmSim(robot, 1.0 / rate, q0=q_init, friction=plant if friction else None,
                                 torque_offset=self._vector('torque_offset', offset))
@@ -199,9 +231,7 @@ class TorqueArmSimNode:
     def _on_set_parameters(self, changes: Mapping[str, Any]) -> SetParametersResult:
         try:
             offset = self._vector('torque_offset', changes['torque_offset']) if 'torque_offset' in changes else None
-            timeout = changes.get('command_timeout', self.command_timeout)
-            if not timeout > 0:
-                raise InputError('command_timeout', timeout, '> 0 s')
+            timeout = changes.get('command_timeout', self.command_timeout)   # in range: declare_table's guard
         except InputError as exc:
             return SetParametersResult(False, str(exc))
         if offset is not None:

@@ -35,10 +35,23 @@ EQUILIBRIUM_TOPIC = '/circle/equilibrium_trajectory'
 PATH_TOPIC = '/circle/desired_path'
 CIRCLE_KEYS = ('centre_mm', 'radius_mm', 'plane_normal', 'points', 'period_s', 'elbow')
 
-#: Parameters with fixed defaults (declared from here); the ``circle.*`` ones take their defaults
-#: from the arm config file it names.
+_FROM_ARM = "arm_config's circle.{}"
+#: The planner's parameters (declared from here); the ``circle.*`` ones take their defaults from the
+#: arm config file it names, and CircleTask.from_parameters checks them (the reason is the refusal's).
 PARAMETERS = (Param('arm_config', '', "arm / circle file ('' = installed config/vsa_cubebot_arm.yaml)",
-                    read_only=True),)
+                    read_only=True),
+              Param('circle.centre_mm', None, 'circle centre p_c, base frame', 'mm', type='double_array',
+                    default_from=_FROM_ARM.format('centre_mm')),
+              Param('circle.radius_mm', None, 'circle radius', 'mm', type='double',
+                    default_from=_FROM_ARM.format('radius_mm')),
+              Param('circle.plane_normal', None, 'drawing-plane normal (the pen points along minus it)',
+                    type='double_array', default_from=_FROM_ARM.format('plane_normal')),
+              Param('circle.points', None, 'samples over one period (>= 2)', type='integer',
+                    default_from=_FROM_ARM.format('points')),
+              Param('circle.period_s', None, 'time for one circle', 's', type='double',
+                    default_from=_FROM_ARM.format('period_s')),
+              Param('circle.elbow', None, 'IK branch: +1 or -1 (side of the elbow, kept all along)', type='integer',
+                    default_from=_FROM_ARM.format('elbow')))
 
 
 class TrajectoryPlanner:
@@ -46,16 +59,15 @@ class TrajectoryPlanner:
 
     def __init__(self, transport: Transport) -> None:
         self.t = transport
-        arm_config = declare_table(transport, PARAMETERS)['arm_config']
+        arm_config = declare_table(transport, PARAMETERS[:1])['arm_config']
         cfg = load_design_config(arm_config or None)
         self.chain = cfg.chain
         task = cfg.task
         defaults = {'centre_mm': [float(v) for v in task.centre * 1e3], 'radius_mm': float(task.radius * 1e3),
                     'plane_normal': [float(v) for v in task.normal], 'points': int(task.points),
                     'period_s': float(task.period), 'elbow': int(task.elbow)}
-        self.circle: Dict[str, Any] = {}
-        for key in CIRCLE_KEYS:
-            self.circle[key] = transport.declare_parameter(f'circle.{key}', defaults[key])
+        declared = declare_table(transport, PARAMETERS[1:], {f'circle.{k}': v for k, v in defaults.items()})
+        self.circle: Dict[str, Any] = {key: declared[f'circle.{key}'] for key in CIRCLE_KEYS}
         self.traj_pub = transport.create_publisher(JointTrajectory, EQUILIBRIUM_TOPIC, QoS.PLAN)
         self.path_pub = transport.create_publisher(Path, PATH_TOPIC, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: plan')

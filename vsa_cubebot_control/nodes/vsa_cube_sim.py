@@ -23,8 +23,10 @@ time: they ignore new references (the core keeps their last one) and vanish from
 A malformed command (names, length, NaN) is rejected with a diagnostic and the last one is kept.
 """
 
+import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import List, Optional
 
@@ -34,8 +36,10 @@ from ..config_files import load_parameters, share_file
 from ..design_setup import load_design_config
 from ..errors import ConfigError, VsaCubebotError
 from ..sim.vsa_arm import PlaneFrame
-from ..sim.world import CONFIG_FILE, NODE_NAME, build_sim, world_config_from_parameters
+from ..parameter_table import Param, ParameterTable
+from ..sim.world import CONFIG_FILE, NODE_NAME, WORLD_PARAMETERS, build_sim, world_config_from_parameters
 from ..transport import QoS, Transport, run_node
+from ..transport.parameter_table import declare_table
 from ..transport.messages import (Bool, Clock, Header, JointState, JointTrajectory, Point, PointStamped,
                                   Vector3, Wrench, WrenchStamped)
 from ..vsa.command_check import command_violation
@@ -48,22 +52,50 @@ from ._trajectory_msgs import FRAME_ID, name_order
 COMMAND_TOPIC = '/vsa_cubes/command'
 
 
+#: The node's parameters, the one source (msg_docs/parameters/vsa_cube_sim.md): the files, the world keys
+#: of :data:`..sim.world.WORLD_PARAMETERS` (read at start; defaults: the world file's values), and the
+#: stepping and fault-injection settings.
+PARAMETERS = ParameterTable(NODE_NAME, (
+    Param('world_config', '', "the simulated world ('' = installed config/vsa_cube_sim.yaml); its keys are the "
+          'defaults of the world parameters below', read_only=True),
+    Param('arm_config', '', "arm chain, drawing plane and link masses ('' = installed config/vsa_cubebot_arm.yaml)",
+          read_only=True),
+    Param('vsa_config', '', "the modules' springs and limits ('' = installed config/vsa_cube.yaml)", read_only=True),
+) + tuple(replace(p, read_only=True) for p in WORLD_PARAMETERS) + (
+    Param('step_mode', 'realtime', 'realtime (rate_hz x real_time_factor per wall second) or lockstep (one step '
+          'per command)', read_only=True),
+    Param('real_time_factor', 1.0, 'realtime: sim seconds per wall second', range=(0.0, 1e6), exclusive_min=True,
+          read_only=True),
+    Param('publish_clock', False, 'publish /clock (sim time from 0; the others then use use_sim_time)',
+          read_only=True),
+    Param('lockstep_timeout_s', 0.5, 'lockstep: step anyway after this much wall time without a command', 's',
+          range=(0.0, 3600.0)),
+    Param('unresponsive_modules', [], 'fault injection: 1-based module ids that stop answering (0 = none)',
+          type='integer_array'),
+    Param('unresponsive_after_s', 0.0, '... from this sim time on', 's', range=(0.0, math.inf)),
+))
+WORLD_KEYS = tuple(p.name for p in WORLD_PARAMETERS)
+
+
 def build_simulator(t: Transport):
     """Declare the world parameters on ``t`` and build the core.
 
-    Every key of the world file (``world_config``, '' = installed ``config/vsa_cube_sim.yaml``,
-    node key ``vsa_cube_sim``) is declared as a parameter with the file's value as default, so a
-    parameter file / ``-p`` overrides any of them (e.g. ``reference_height_mm``); the arm chain and
-    drawing plane come from ``arm_config``, the modules' springs from ``vsa_config``.
+    Every world key (:data:`..sim.world.WORLD_PARAMETERS`) is declared as a parameter with the value
+    of the world file (``world_config``, '' = installed ``config/vsa_cube_sim.yaml``, node key
+    ``vsa_cube_sim``) as default, so a parameter file / ``-p`` overrides any of them (e.g.
+    ``reference_height_mm``); the arm chain, drawing plane and link masses come from ``arm_config``,
+    the modules' springs from ``vsa_config``.
     """
-    world_file = t.declare_parameter('world_config', '') or str(share_file(CONFIG_FILE))
-    cfg = load_design_config(t.declare_parameter('arm_config', '') or None)
-    vsa = load_vsa_config(t.declare_parameter('vsa_config', '') or None)
-    defaults = load_parameters(world_file, NODE_NAME)
-    params = {key: t.declare_parameter(key, value) for key, value in sorted(defaults.items())}
-    world = world_config_from_parameters(params, world_file, base_dir=Path(world_file).parent)
+    files = declare_table(t, [PARAMETERS[name] for name in ('world_config', 'arm_config', 'vsa_config')])
+    world_file = files['world_config'] or str(share_file(CONFIG_FILE))
+    cfg = load_design_config(files['arm_config'] or None)   # chain, plane, link inertia
+    vsa = load_vsa_config(files['vsa_config'] or None)
+    in_file = load_parameters(world_file, NODE_NAME)
+    params = declare_table(t, [PARAMETERS[key] for key in WORLD_KEYS],
+                           {key: in_file[key] for key in WORLD_KEYS if key in in_file})
+    world = world_config_from_parameters(dict(in_file, **params), world_file, base_dir=Path(world_file).parent)
     plane = PlaneFrame.from_circle(cfg.task)
-    sim = build_sim(world, cfg.chain, [s.params for s in vsa.joint_modules()], plane)
+    sim = build_sim(world, cfg.chain, cfg.links, [s.params for s in vsa.joint_modules()], plane)
     return sim, plane, world
 
 
@@ -76,16 +108,16 @@ class VsaCubeSim:
         self.n = self.sim.n
         specs = load_vsa_config(t.get_parameter('vsa_config') or None).joint_modules()
         self._limits = (np.array([s.position_limit for s in specs]), np.array([s.preset_limit for s in specs]))
-        self.mode = t.declare_parameter('step_mode', 'realtime', description='realtime or lockstep')
+        p = declare_table(t, [q for q in PARAMETERS if q.name not in WORLD_KEYS + ('world_config', 'arm_config',
+                                                                                'vsa_config')])
+        self.mode = p['step_mode']
         if self.mode not in ('realtime', 'lockstep'):
             raise ConfigError('vsa_cube_sim step_mode', f'{self.mode!r}: allowed realtime, lockstep')
-        self.rtf = t.declare_parameter('real_time_factor', 1.0)
-        if not self.rtf > 0:
-            raise ConfigError('vsa_cube_sim real_time_factor', f'{self.rtf!r}: must be > 0')
-        self.publish_clock = t.declare_parameter('publish_clock', False)
-        self.lockstep_timeout = t.declare_parameter('lockstep_timeout_s', 0.5)
-        self.faulty = [int(i) for i in t.declare_parameter('unresponsive_modules', [], type_='integer_array') if i]
-        self.fault_after = t.declare_parameter('unresponsive_after_s', 0.0)
+        self.rtf = p['real_time_factor']
+        self.publish_clock = p['publish_clock']
+        self.lockstep_timeout = p['lockstep_timeout_s']
+        self.faulty = [int(i) for i in p['unresponsive_modules'] if i]
+        self.fault_after = p['unresponsive_after_s']
         for i in self.faulty:
             if not 1 <= i <= self.n:
                 raise ConfigError('vsa_cube_sim unresponsive_modules', f'{i}: allowed 1..{self.n} (0 = none)')
@@ -117,11 +149,7 @@ class VsaCubeSim:
 
     # ---- parameters
     def _on_set(self, changes):
-        """Run-time changes: fault injection and the lockstep timeout; the world is read at start."""
-        live = {'unresponsive_modules', 'unresponsive_after_s', 'lockstep_timeout_s'}
-        fixed = sorted(set(changes) - live)
-        if fixed:
-            return False, f'{", ".join(fixed)}: read at start only (restart vsa_cube_sim)'
+        """Run-time changes: fault injection and the lockstep timeout (the rest is read-only in the table)."""
         faulty = [int(i) for i in changes.get('unresponsive_modules', self.faulty) if i]
         if any(not 1 <= i <= self.n for i in faulty):
             return False, f'unresponsive_modules {faulty}: allowed 1..{self.n} (0 = none)'

@@ -10,6 +10,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence
 
 from ..errors import InputError
 from ..parameter_table import Param, ParameterTable, table_defaults
+from .parameters import SetParametersResult
 
 __all__ = ['Param', 'ParameterTable', 'declare_table', 'table_defaults']
 
@@ -27,6 +28,26 @@ def declare_table(transport: Any, table: Sequence[Param],
         raise InputError('declare_table defaults', sorted(defaults),
                          'a start value for ' + ', '.join(missing) if missing else 'names of the table',
                          'unknown: ' + ', '.join(unknown) if unknown else None)
-    return {p.name: transport.declare_parameter(p.name, defaults.get(p.name, p.default), p.kind,
-                                                p.full_description, p.read_only, p.descriptor_range)
-            for p in table}
+    values = {p.name: transport.declare_parameter(p.name, defaults.get(p.name, p.default), p.kind,
+                                                  p.full_description, p.read_only, p.descriptor_range)
+              for p in table}
+    ranged = {p.name: p for p in table if p.descriptor_range is not None}
+    for name, p in ranged.items():      # the start values against what the descriptor cannot say (an open end)
+        p.check(values[name])
+    if any(p.exclusive_min and not p.read_only for p in ranged.values()):
+        transport.add_on_set_parameters_callback(_range_guard(ranged))
+    return values
+
+
+def _range_guard(ranged: Mapping[str, Param]):
+    """An on-set callback refusing a change outside a table range with the table's reason (the
+    descriptor's inclusive range lets an open end's value through)."""
+    def guard(changes: Mapping[str, Any]) -> SetParametersResult:
+        for name, value in changes.items():
+            if name in ranged:
+                try:
+                    ranged[name].check(value)
+                except InputError as exc:
+                    return SetParametersResult(False, str(exc))
+        return SetParametersResult(True)
+    return guard

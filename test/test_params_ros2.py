@@ -1,0 +1,138 @@
+"""The nodes' parameter tables as real ROS 2 sees them, on both transports (issue 15 item 4).
+
+The six nodes whose tables are new run as processes on ``--transport ros`` and on ``--transport
+dds`` (each backend on its own domain); a real rclpy observer calls their rcl
+``describe_parameters`` service, which is what ``ros2 param describe`` prints: every table entry is
+there with the table's type, description, read-only flag and ``FloatingPointRange`` /
+``IntegerRange``. A value outside a range is refused; one at a range's open end is refused with the
+table's reason. (``ros2 param describe`` itself, on the CLI: test_ros2_cli.py.)
+"""
+
+import importlib
+import math
+import random
+import subprocess
+import sys
+import time
+
+import pytest
+
+from proc_util import stop
+from ros2_util import RCLPY_MISSING, requires_ros2, ros2_env
+
+pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
+
+NODES = {'cartesian_stiffness_servo': [], 'torque_arm_sim': [], 'vsa_cube_sim': [],
+         'state_publisher': ['-p', 'urdf_file:=config/urdf/k1607.urdf'], 'drawing_markers': [], 'servo_markers': []}
+TYPES = {'bool': 1, 'integer': 2, 'double': 3, 'string': 4, 'byte_array': 5, 'bool_array': 6, 'integer_array': 7,
+         'double_array': 8, 'string_array': 9}
+
+
+class Backend:
+    def __init__(self, backend):
+        self.backend = backend
+        self.domain = random.SystemRandom().randint(1, 200)
+        env = ros2_env(self.domain)
+        self.procs = {node: subprocess.Popen([sys.executable, '-m', f'vsa_cubebot_control.nodes.{node}', '--transport',
+                                              backend, '--ros-args', *args], env=env, stdout=subprocess.PIPE,
+                                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+                      for node, args in NODES.items()}
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain)
+        self.node = rclpy.create_node(f'param_observer_{backend}', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def call(self, srv_type, name, request, timeout=90.0):
+        client = self.node.create_client(srv_type, name)
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                for node, proc in self.procs.items():
+                    if proc.poll() is not None:
+                        raise AssertionError(f'{node} ({self.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
+                if client.wait_for_service(timeout_sec=1.0):
+                    future = client.call_async(request)
+                    if self.spin_until(future.done, 15.0):
+                        return future.result()
+            raise AssertionError(f'{self.backend}: no reply from {name} within {timeout} s')
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self):
+        self.node.destroy_node()
+        self.context.try_shutdown()
+        return {node: stop(p) for node, p in self.procs.items()}
+
+
+@pytest.fixture(scope='module', params=['dds', 'ros'])
+def backend(request):
+    if request.param == 'ros' and RCLPY_MISSING:
+        pytest.skip(RCLPY_MISSING)
+    b = Backend(request.param)
+    try:
+        yield b
+    finally:
+        outputs = b.close()
+    for node, (code, _out, err) in outputs.items():
+        assert code == 0, f'{node} ({b.backend}) exited {code}: {err[-1500:]}'
+        assert 'Traceback' not in err, f'{node} ({b.backend}): {err[-2000:]}'
+
+
+def _table(node):
+    return importlib.import_module(f'vsa_cubebot_control.nodes.{node}').PARAMETERS
+
+
+@pytest.mark.parametrize('node', list(NODES))
+def test_describe_shows_the_table(backend, node):
+    from rcl_interfaces.srv import DescribeParameters
+    table = list(_table(node))
+    reply = backend.call(DescribeParameters, f'/{node}/describe_parameters',
+                         DescribeParameters.Request(names=[p.name for p in table]))
+    assert len(reply.descriptors) == len(table), (node, len(reply.descriptors))
+    for p, d in zip(table, reply.descriptors):
+        assert d.name == p.name and d.description == p.full_description and d.read_only == p.read_only, (node, d)
+        if not (backend.backend == 'ros' and isinstance(p.default, list) and not p.default):
+            assert d.type == TYPES[p.kind], (node, p.name, d.type)   # (rclpy types an empty list dynamically)
+        fp = [(r.from_value, r.to_value) for r in d.floating_point_range]
+        ir = [(r.from_value, r.to_value) for r in d.integer_range]
+        rng = p.descriptor_range
+        if rng is None:
+            assert not fp and not ir, (node, p.name)
+        elif p.kind == 'integer':
+            assert ir == [rng] and not fp, (node, p.name, ir)
+        else:
+            assert fp == [rng] and not ir, (node, p.name, fp)
+
+
+def _set(backend, node, name, value):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+    return backend.call(SetParameters, f'/{node}/set_parameters', request).results[0]
+
+
+def test_out_of_range_and_open_ends_are_refused(backend):
+    """publish_frequency of state_publisher is (0, 1e6] Hz: -1 is outside the descriptor (refused by the
+    transport, naming the parameter), 0 passes the inclusive descriptor and is refused by the table's
+    guard with its reason; a value inside is accepted. torque_arm_sim's command_timeout (0, inf]: inf is fine."""
+    below = _set(backend, 'state_publisher', 'publish_frequency', -1.0)
+    assert not below.successful and 'publish_frequency' in below.reason, below.reason
+    zero = _set(backend, 'state_publisher', 'publish_frequency', 0.0)
+    assert not zero.successful and zero.reason == 'publish_frequency: got 0.0, expected a number in (0, 1e+06] (Hz)'
+    assert _set(backend, 'state_publisher', 'publish_frequency', 50.0).successful
+    assert _set(backend, 'torque_arm_sim', 'command_timeout', math.inf).successful
+    zeta = _set(backend, 'cartesian_stiffness_servo', 'damping_ratio', 0.0)
+    assert not zeta.successful and 'expected a number in (0, 5]' in zeta.reason, zeta.reason
