@@ -132,3 +132,17 @@ def test_node_declares_the_table_with_ranges(k1607):
         assert node_module.CORE_PARAMETERS == tuple(PARAMETERS.names(read_only=False))
     finally:
         tr.shutdown()
+
+
+def test_core_setters_are_exactly_the_tables_run_time_parameters(k1607):
+    """The node forwards every changeable table entry to the core; the core has a setter for each
+    and no other (the names are no longer listed twice)."""
+    s = CartesianStiffnessServo(k1607.robot)
+    start = {'torque_limit': k1607.robot.effort_limit.tolist(), 'joint_damping': k1607.joint_damping.tolist(),
+             'self_motion_target': 0.3, 'torque_rate_limit': k1607.torque_rate_limit}
+    for name in PARAMETERS.names(read_only=False):
+        s.set_parameter(name, start.get(name, PARAMETERS.default(name)))
+    with pytest.raises(InputError) as info:
+        s.set_parameter('no_such_parameter', 1.0)
+    listed = set(info.value.allowed.removeprefix('one of ').split(', '))
+    assert listed == set(PARAMETERS.names(read_only=False))
