@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -54,6 +55,49 @@ def ros2(*args, domain: int, timeout: float = 30.0, check: bool = True) -> subpr
         raise AssertionError(f'ros2 {" ".join(map(str, args))} exited {res.returncode}:\n'
                              f'{res.stdout[-2000:]}\n{res.stderr[-2000:]}')
     return res
+
+
+class RclpyObserver:
+    """A real rclpy node of its own context on ``domain``: spins until a condition, calls services."""
+
+    def __init__(self, domain: int, name: str) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def call(self, srv_type, name: str, request, timeout: float = 60.0, check=None):
+        """One service call, retried while the server is not matched yet; ``check()`` (e.g. that the
+        node processes still run) is called between attempts."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                if check is not None:
+                    check()
+                if client.wait_for_service(timeout_sec=1.0):
+                    future = client.call_async(request)
+                    if self.spin_until(future.done, 10.0):
+                        return future.result()
+            raise AssertionError(f'no reply from {name} within {timeout} s')
+        finally:
+            self.node.destroy_client(client)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.context.try_shutdown()
 
 
 def colcon_executable() -> str:

@@ -11,14 +11,13 @@ table's reason. (``ros2 param describe`` itself, on the CLI: test_ros2_cli.py.)
 import importlib
 import math
 import random
+import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
-from proc_util import stop
-from ros2_util import RCLPY_MISSING, requires_ros2, ros2_env
+from ros2_util import RCLPY_MISSING, RclpyObserver, requires_ros2, ros2_env
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -37,43 +36,32 @@ class Backend:
                                               backend, '--ros-args', *args], env=env, stdout=subprocess.PIPE,
                                              stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
                       for node, args in NODES.items()}
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=self.domain)
-        self.node = rclpy.create_node(f'param_observer_{backend}', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.observer = RclpyObserver(self.domain, f'param_observer_{backend}')
 
-    def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return predicate()
+    def _alive(self):
+        for node, proc in self.procs.items():
+            if proc.poll() is not None:
+                raise AssertionError(f'{node} ({self.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
 
-    def call(self, srv_type, name, request, timeout=90.0):
-        client = self.node.create_client(srv_type, name)
-        try:
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline:
-                for node, proc in self.procs.items():
-                    if proc.poll() is not None:
-                        raise AssertionError(f'{node} ({self.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
-                if client.wait_for_service(timeout_sec=1.0):
-                    future = client.call_async(request)
-                    if self.spin_until(future.done, 15.0):
-                        return future.result()
-            raise AssertionError(f'{self.backend}: no reply from {name} within {timeout} s')
-        finally:
-            self.node.destroy_client(client)
+    def call(self, srv_type, name, request):
+        return self.observer.call(srv_type, name, request, timeout=90.0, check=self._alive)
 
     def close(self):
-        self.node.destroy_node()
-        self.context.try_shutdown()
-        return {node: stop(p) for node, p in self.procs.items()}
+        """SIGINT to every node at once, then wait (six nodes on a loaded machine: generously)."""
+        self.observer.close()
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        out = {}
+        for node, proc in self.procs.items():
+            try:
+                stdout, stderr = proc.communicate(timeout=90)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                stdout, stderr = proc.communicate()
+                raise AssertionError(f'{node} ({self.backend}) did not exit on SIGINT: {stderr[-1500:]}') from None
+            out[node] = (proc.returncode, stdout, stderr)
+        return out
 
 
 @pytest.fixture(scope='module', params=['dds', 'ros'])

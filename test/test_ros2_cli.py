@@ -112,6 +112,7 @@ READ_ONLY_CALLS = [
     ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
     ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
     ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
+    ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon'),
     ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
@@ -239,10 +240,12 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graph):
 
 # ---------------------------------------------------------------- parameters
 def test_param_list_get_describe(graph):
-    listed, got, described = parallel(
+    listed, got, described, sim = parallel(
         lambda: graph.cli('param', 'list', '/cartesian_stiffness_servo', '--no-daemon').stdout,
         lambda: graph.cli('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon').stdout,
         lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider',
+                          '--no-daemon').stdout,
+        lambda: graph.cli('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout',
                           '--no-daemon').stdout)
     names = set(listed.split())
     assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
@@ -255,6 +258,11 @@ def test_param_list_get_describe(graph):
         described
     assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n\s+Max value: 1000000\n',
                      described), described
+    # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
+    assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
+                     r'\s+Max value: 20000\.0\n', sim), sim
+    assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
+                     r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
 
 
 def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):

@@ -16,13 +16,12 @@ test_ros2_packaging.py (`ros2 run` of every node). Skipped, with the reason, wit
 import random
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
 from proc_util import REPO, stop
-from ros2_util import requires_rclpy, ros2_env
+from ros2_util import RclpyObserver, requires_rclpy, ros2_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_rclpy]
 
@@ -47,40 +46,21 @@ class Side:
                 [sys.executable, '-m', f'vsa_cubebot_control.nodes.{node}', '--transport', backend,
                  '--params-file', PARAMS, '--ros-args', *extra], env=env, stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=self.domain)
-        self.node = rclpy.create_node(f'observer_{backend}', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.observer = RclpyObserver(self.domain, f'observer_{backend}')
+        self.node = self.observer.node
 
     def spin_until(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.05)
-        return predicate()
+        return self.observer.spin_until(predicate, timeout)
 
     def call(self, srv_type, name, request, timeout=60.0):
         """One service call (rcl parameter services), retried while the server is not matched yet."""
-        client = self.node.create_client(srv_type, name)
         try:
-            deadline = time.monotonic() + timeout
-            while time.monotonic() < deadline:
-                if client.wait_for_service(timeout_sec=1.0):
-                    future = client.call_async(request)
-                    if self.spin_until(future.done, 10.0):
-                        return future.result()
-            raise AssertionError(f'{self.backend}: no reply from {name} within {timeout} s')
-        finally:
-            self.node.destroy_client(client)
+            return self.observer.call(srv_type, name, request, timeout)
+        except AssertionError as exc:
+            raise AssertionError(f'{self.backend}: {exc}') from None
 
     def close(self):
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self.observer.close()
         return {node: stop(p) for node, p in self.procs.items()}
 
 
