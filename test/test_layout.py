@@ -283,3 +283,14 @@ def test_viz_reads_bags_and_urdfs_only_no_middleware():
             if any(name == b or name.startswith(b + '.') for b in banned):
                 offenders.append(f'{path.relative_to(PKG)} imports {name}')
     assert not offenders, offenders
+
+
+def test_parameter_tables_sit_on_the_floor():
+    """parameter_table.py (Param, ParameterTable) is on the floor: a core validates from its node's
+    table (servo/parameters.py, sim/world.py), so it imports no middleware and of the package only errors."""
+    path = PKG / 'parameter_table.py'
+    package = [n for n in _imported_names(path) if n.startswith('vsa_cubebot_control.')]
+    assert all(_room(n) == 'errors' for n in package), package
+    assert not [n for n in _imports(path) if n.split('.')[0] in ('rclpy', 'cyclonedds', 'mcap')]
+    for core_table in ('servo/parameters.py', 'sim/world.py'):
+        assert 'vsa_cubebot_control.parameter_table' in set(_imports(PKG / core_table)), core_table
