@@ -19,50 +19,33 @@ could lose samples; the talker's writer keeps >= 1000 samples (``QoS.for_writer`
 import argparse
 import os
 import random
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
-
-import numpy as np
-
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'tools'))
 from netns_lab import Lab, lab_unavailable  # noqa: E402
 
-MOD = [sys.executable, '-m', 'vsa_cubebot_control.transport.demo_nodes']
-
+from latency_run import latency_run, latency_summary  # noqa: E402
 
 def run_case(lab: Lab, talker_host: str, listener_host: str, config: str, reliability: str, seconds: float,
              rate: float) -> dict:
     count = int(seconds * rate)
     domain = str(random.SystemRandom().randint(1, 200))
     depth = 1000 if reliability == 'reliable' else 10
-    common = ['--transport', 'dds', '--ros-args', '-p', 'kind:=joint_state', '-p', 'topic:=/bench_joint_states',
-              '-p', f'reliability:={reliability}', '-p', f'depth:={depth}']
     envs = {h: dict(lab.env(h, config=config), ROS_DOMAIN_ID=domain) for h in (talker_host, listener_host)}
-    listener = lab.popen(listener_host, MOD + ['listener', *common, '-p', 'latency:=true', '-p', f'count:={count}'],
-                         envs[listener_host])
-    time.sleep(1.5)
-    talker = lab.popen(talker_host, MOD + ['talker', *common, '-p', f'rate_hz:={rate}', '-p', f'count:={count}',
-                                           '-p', 'wait_for_subscribers:=1'], envs[talker_host])
-    try:
-        out, err = listener.communicate(timeout=seconds + 30)
-    except subprocess.TimeoutExpired:      # samples were lost: stop the listener, it reports what it got
-        listener.send_signal(signal.SIGINT)
-        out, err = listener.communicate(timeout=15)
-    talker.send_signal(signal.SIGINT)
-    talker.communicate(timeout=15)
-    lat = next(([int(v) for v in line.split()[1:]] for line in out.splitlines() if line.startswith('LATENCY_NS')), [])
+    hosts = iter((listener_host, talker_host))     # latency_run starts the listener first
+
+    def start(argv):
+        host = next(hosts)
+        return lab.popen(host, argv, envs[host])
+
+    lat, err = latency_run(start, 'dds', reliability, depth, rate, count, timeout=seconds + 30, settle=1.5,
+                           stop_timeout=15)
     if not lat:
-        nan = float('nan')
         print(f'    the listener received nothing: {err.strip().splitlines()[-1:]}', flush=True)
-        return {'n': 0, 'sent': count, 'p50': nan, 'p99': nan, 'max': nan}
-    arr = np.array(lat, dtype=float) * 1e-6
-    return {'n': len(lat), 'sent': count, 'p50': float(np.percentile(arr, 50)),
-            'p99': float(np.percentile(arr, 99)), 'max': float(arr.max())}
+    summary = latency_summary(lat)
+    return {'n': summary['n'], 'sent': count, 'p50': summary['p50'], 'p99': summary['p99'], 'max': summary['max']}
 
 
 def main() -> int:

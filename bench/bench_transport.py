@@ -15,46 +15,26 @@ imports: run through ``bash tools/with_ros2.sh``), one after the other, and prin
 import argparse
 import os
 import random
-import signal
 import subprocess
 import sys
-import time
 
-import numpy as np
+from latency_run import latency_run, latency_summary
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def run(reliability: str, seconds: float, rate: float, env: dict, depth: int = 10, transport: str = 'dds') -> dict:
     count = int(seconds * rate)
-    common = ['--transport', transport, '--ros-args', '-p', 'kind:=joint_state', '-p', 'topic:=/bench_joint_states',
-              '-p', f'reliability:={reliability}', '-p', f'depth:={depth}']
-    mod = [sys.executable, '-m', 'vsa_cubebot_control.transport.demo_nodes']
-    listener = subprocess.Popen(mod + ['listener', *common, '-p', 'latency:=true', '-p', f'count:={count}'],
-                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)
-    talker = subprocess.Popen(mod + ['talker', *common, '-p', f'rate_hz:={rate}', '-p', f'count:={count}',
-                                     '-p', 'wait_for_subscribers:=1'],
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    print(f'  {transport} {reliability} depth {depth}: publishing {count} messages at {rate:.0f} Hz ...', flush=True)
-    try:
-        out, err = listener.communicate(timeout=seconds + 20)
-    except subprocess.TimeoutExpired:  # messages were lost: stop the listener, it reports what it got
-        listener.send_signal(signal.SIGINT)
-        out, err = listener.communicate(timeout=10)
-    talker.send_signal(signal.SIGINT)
-    talker.communicate(timeout=10)
-    lat = []
-    for line in out.splitlines():
-        if line.startswith('LATENCY_NS'):
-            lat = [int(v) for v in line.split()[1:]]
+    def start(argv):
+        return subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    lat, err = latency_run(start, transport, reliability, depth, rate, count, timeout=seconds + 20, on_started=lambda: print(
+        f'  {transport} {reliability} depth {depth}: publishing {count} messages at {rate:.0f} Hz ...', flush=True))
     if not lat:   # the listener received nothing in time: a row of its own, not the end of the run
         print(f'  {transport}: the listener received nothing: {err.strip().splitlines()[-1:]}', flush=True)
-        nan = float('nan')
-        return {'n': 0, 'lost': count, 'p50': nan, 'p99': nan, 'max': nan}
-    arr = np.array(lat, dtype=float) * 1e-6
-    return {'n': len(lat), 'lost': count - len(lat), 'p50': float(np.percentile(arr, 50)),
-            'p99': float(np.percentile(arr, 99)), 'max': float(arr.max())}
+    summary = latency_summary(lat)
+    return {'n': summary['n'], 'lost': count - summary['n'], 'p50': summary['p50'], 'p99': summary['p99'],
+            'max': summary['max']}
 
 
 def main() -> int:

@@ -17,7 +17,8 @@ from cyclonedds.idl import types as t
 
 from proc_util import make_env, spin_until, stop
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
-from vsa_cubebot_control.transport.messages import JointState, String, type_hash
+from vsa_cubebot_control.transport.messages import JointState, Parameter, ParameterValue, String, type_hash
+from vsa_cubebot_control.transport.messages import SetParametersResult as SetParametersResultMsg
 
 pytestmark = pytest.mark.integration
 
@@ -378,44 +379,21 @@ def test_shutdown_deletes_entities_and_leaves_the_graph():
 # ---------------------------------------------------------------- parameter services over DDS
 
 
-@dataclass
-class RawParameterValue(IdlStruct, typename='rcl_interfaces::msg::dds_::ParameterValue_'):
-    type: t.uint8 = 0
-    bool_value: bool = False
-    integer_value: t.int64 = 0
-    double_value: t.float64 = 0.0
-    string_value: str = ''
-    byte_array_value: t.sequence[t.uint8] = field(default_factory=list)
-    bool_array_value: t.sequence[bool] = field(default_factory=list)
-    integer_array_value: t.sequence[t.int64] = field(default_factory=list)
-    double_array_value: t.sequence[t.float64] = field(default_factory=list)
-    string_array_value: t.sequence[str] = field(default_factory=list)
-
-
-@dataclass
-class RawParameter(IdlStruct, typename='rcl_interfaces::msg::dds_::Parameter_'):
-    name: str = ''
-    value: RawParameterValue = field(default_factory=RawParameterValue)
-
-
-@dataclass
-class RawSetResult(IdlStruct, typename='rcl_interfaces::msg::dds_::SetParametersResult_'):
-    successful: bool = False
-    reason: str = ''
-
-
+# The client's own request / response structs: the rmw_cyclonedds header is written out here, not
+# taken from transport.param_services. The rcl_interfaces messages inside them are the package's
+# mirrors (checked against the rosbags typestore in test_transport_messages).
 @dataclass
 class RawSetRequest(IdlStruct, typename='rcl_interfaces::srv::dds_::SetParameters_Request_'):
     guid: t.uint64 = 0  # rmw_cyclonedds request header
     seq: t.int64 = 0
-    parameters: t.sequence[RawParameter] = field(default_factory=list)
+    parameters: t.sequence[Parameter] = field(default_factory=list)
 
 
 @dataclass
 class RawSetResponse(IdlStruct, typename='rcl_interfaces::srv::dds_::SetParameters_Response_'):
     guid: t.uint64 = 0
     seq: t.int64 = 0
-    results: t.sequence[RawSetResult] = field(default_factory=list)
+    results: t.sequence[SetParametersResultMsg] = field(default_factory=list)
 
 
 @dataclass
@@ -429,7 +407,7 @@ class RawGetRequest(IdlStruct, typename='rcl_interfaces::srv::dds_::GetParameter
 class RawGetResponse(IdlStruct, typename='rcl_interfaces::srv::dds_::GetParameters_Response_'):
     guid: t.uint64 = 0
     seq: t.int64 = 0
-    values: t.sequence[RawParameterValue] = field(default_factory=list)
+    values: t.sequence[ParameterValue] = field(default_factory=list)
 
 
 @pytest.mark.slow
@@ -471,7 +449,7 @@ def test_parameter_services_over_dds_reach_on_set_callback():
             raise AssertionError('no reply')
 
         def double(name, v):
-            return RawParameter(name=name, value=RawParameterValue(type=3, double_value=v))
+            return Parameter(name=name, value=ParameterValue(type=3, double_value=v))
 
         reply = call(set_w, set_r, RawSetRequest(guid=77, seq=1, parameters=[double('gain', 50.0)]))
         assert [(r.successful, r.reason) for r in reply.results] == [(False, 'gain must stay below 10')]
@@ -481,7 +459,7 @@ def test_parameter_services_over_dds_reach_on_set_callback():
         reply = call(set_w, set_r, RawSetRequest(guid=77, seq=3, parameters=[double('gain', 5.0)]))
         assert reply.results[0].successful and tr.get_parameter('gain') == 5.0
         wrong = call(set_w, set_r, RawSetRequest(guid=77, seq=4, parameters=[
-            RawParameter(name='gain', value=RawParameterValue(type=4, string_value='high'))]))
+            Parameter(name='gain', value=ParameterValue(type=4, string_value='high'))]))
         assert not wrong.results[0].successful and 'double' in wrong.results[0].reason
     finally:
         tr.shutdown()

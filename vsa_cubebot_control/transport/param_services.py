@@ -15,16 +15,14 @@ with rmw_cyclonedds_cpp reach our on-set callbacks and print their rejection rea
 the real ros2cli in test/test_ros2_cli.py).
 """
 
-import types
-from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Tuple
 
-from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
 from .messages import (FloatingPointRange, IntegerRange, ListParametersResult, Parameter, ParameterDescriptor,
                        ParameterValue, composite_type_hash)
 from .messages import SetParametersResult as SetParametersResultMsg
+from .services import wire_struct
 
 # ParameterType constants (rcl_interfaces/msg/ParameterType)
 NOT_SET, BOOL, INTEGER, DOUBLE, STRING = 0, 1, 2, 3, 4
@@ -59,21 +57,15 @@ def from_parameter_value(pv: ParameterValue) -> Any:
 
 
 def _srv(name: str, kind: str, ros_fields: str, **fields: Tuple[Any, Any]) -> type:
-    """An IdlStruct for ``rcl_interfaces/srv/<name>_<kind>`` with the rmw_cyclonedds header.
+    """The wire struct (:func:`.services.wire_struct`) of ``rcl_interfaces/srv/<name>_<kind>``;
+    ``fields``: name -> (IDL type, default or default factory).
 
     ``ros_fields`` is the ROS field text of the request / response (without the header): its
     RIHS01 hash, ``cls.__type_hash__``, goes into the endpoints' USER_DATA as rmw_cyclonedds does.
     """
-    annotations = {'guid': t.uint64, 'seq': t.int64}
-    namespace: Dict[str, Any] = {'guid': 0, 'seq': 0}
-    for fname, (ftype, default) in fields.items():
-        annotations[fname] = ftype
-        namespace[fname] = field(default_factory=default) if callable(default) else default
-    namespace['__annotations__'] = annotations
-    cls = types.new_class(f'{name}_{kind}', (IdlStruct,), {'typename': f'rcl_interfaces::srv::dds_::{name}_{kind}_'},
-                          lambda ns: ns.update(namespace))
+    cls = wire_struct('rcl_interfaces', f'{name}_{kind}', {f: kind_ for f, (kind_, _) in fields.items()},
+                      {f: default for f, (_, default) in fields.items()})
     cls.__module__ = __name__
-    cls = dataclass(cls)
     cls.__ros_type__ = f'rcl_interfaces/srv/{name}_{kind}'
     cls.__type_hash__ = composite_type_hash(cls.__ros_type__, ros_fields)
     return cls
