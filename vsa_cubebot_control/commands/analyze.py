@@ -1,6 +1,8 @@
 """``vsa-cubebot analyze FILE.mcap [--json] [--plots DIR]``: offline analysis of a bag."""
 
 import argparse
+
+from ._bag_options import add_window_arguments
 import json
 import sys
 
@@ -11,10 +13,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='bag file (.mcap, also a killed recorder\'s .mcap.part) or rosbag2 directory')
     parser.add_argument('--json', action='store_true', help='print the result as JSON (report.json trial fields)')
     parser.add_argument('--plots', metavar='DIR', help='write PNG plots into DIR')
-    parser.add_argument('--start', type=float, default=None, metavar='S',
-                        help='ignore messages before S seconds from the bag start')
-    parser.add_argument('--end', type=float, default=None, metavar='E',
-                        help='ignore messages after E seconds from the bag start')
+    add_window_arguments(parser, 'ignore messages before S seconds from the bag start',
+                         'ignore messages after E seconds from the bag start')
     parser.add_argument('--name', default=None, help='trial name (default: the file name without .mcap)')
 
 

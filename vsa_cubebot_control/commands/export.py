@@ -2,18 +2,17 @@
 
 import argparse
 
+from ._bag_options import BAG_START, add_topics_argument, add_window_arguments
+
 HELP = 'export a bag to CSV: one file per topic, PlotJuggler-style flattened columns, sim time first'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='bag file (.mcap, also a killed recorder\'s .mcap.part) or rosbag2 directory')
     parser.add_argument('--csv', required=True, metavar='DIR', help='directory for the CSV files (created)')
-    parser.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
-                        help='only these topics: names, or regular expressions matched against the whole name')
-    parser.add_argument('--start', type=float, default=None, metavar='S',
-                        help='only messages from S seconds after the first message of the bag')
-    parser.add_argument('--end', type=float, default=None, metavar='E',
-                        help='only messages up to E seconds after the first message of the bag')
+    add_topics_argument(parser)
+    add_window_arguments(parser, f'only messages from S seconds after {BAG_START}',
+                         f'only messages up to E seconds after {BAG_START}')
     parser.add_argument('--quiet', action='store_true', help='no line per file')
 
 

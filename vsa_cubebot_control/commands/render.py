@@ -6,6 +6,8 @@ a still at the end of the window, ``.gif`` = an animation of it.
 """
 
 import argparse
+
+from ._bag_options import add_window_arguments
 import sys
 
 HELP = 'draw a bag (arm, surface, paths, stiffness ellipsoids) as a PNG still or a GIF animation'
@@ -15,23 +17,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='bag file (.mcap) or rosbag2 directory with /robot_description and /tf')
     parser.add_argument('--out', default=None, metavar='FILE',
                         help='FILE.png (still) or FILE.gif (animation); default: the bag name with .png')
-    parser.add_argument('--start', type=float, default=None, metavar='S',
-                        help='window start, s of header-stamp time from the first /tf stamp')
-    parser.add_argument('--end', type=float, default=None, metavar='E', help='window end, s (see --start)')
+    add_window_arguments(parser, 'window start, s of header-stamp time from the first /tf stamp',
+                         'window end, s (see --start)')
     parser.add_argument('--fps', type=float, default=20.0, help='GIF frames per second of bag time (default 20)')
 
 
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from ..bags.window import check_window
     from ..errors import InputError
     from ..viz.render import render
-    for name in ('start', 'end'):
-        value = getattr(args, name)
-        if value is not None and not (value == value and abs(value) != float('inf') and value >= 0):
-            raise InputError(f'--{name}', value, 'a finite time >= 0 s')
-    if args.start is not None and args.end is not None and args.end <= args.start:
-        raise InputError('--end', args.end, f'a time after --start {args.start} s')
+    check_window(args.start, args.end, origin='the first /tf stamp')
     bag = Path(args.bag)
     if not bag.exists():
         raise InputError('bag', str(bag), 'an existing .mcap file or bag directory')

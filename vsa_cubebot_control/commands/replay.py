@@ -2,6 +2,8 @@
 
 import argparse
 
+from ._bag_options import BAG_START, add_topics_argument, add_window_arguments
+
 HELP = 'republish a bag on the active transport with its recorded timing (like ros2 bag play)'
 
 
@@ -9,12 +11,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', help='bag file (.mcap) or rosbag2 bag directory (metadata.yaml)')
     parser.add_argument('--rate', '-r', type=float, default=1.0, help='playback speed factor (default 1)')
     parser.add_argument('--loop', '-l', action='store_true', help='play again from the start at the end')
-    parser.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
-                        help='only these topics: names, or regular expressions matched against the whole name')
-    parser.add_argument('--start', type=float, default=None, metavar='S',
-                        help='start S seconds after the first message of the bag')
-    parser.add_argument('--end', type=float, default=None, metavar='E',
-                        help='stop at E seconds after the first message of the bag')
+    add_topics_argument(parser)
+    add_window_arguments(parser, f'start S seconds after {BAG_START}', f'stop at E seconds after {BAG_START}')
     parser.add_argument('--clock', type=float, nargs='?', const=40.0, default=0.0, metavar='HZ',
                         help='publish /clock with the bag time (40 Hz when given without a rate, as '
                              'ros2 bag play); a /clock recorded in the bag is then not replayed')
