@@ -12,22 +12,17 @@ servo's ``joints`` order) and reads the real /joint_states. ``state_publisher`` 
 and wrench) let RViz / Foxglove show it.
 """
 
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
 
-PACKAGE = 'vsa_cubebot_control'
+from vsa_cubebot_control.ros2_launch import package_node, share_config
 
 
 def generate_launch_description() -> LaunchDescription:
-    share = get_package_share_directory(PACKAGE)
-    servo_yaml = os.path.join(share, 'config', 'cartesian_stiffness_servo.yaml')
-    sim_yaml = os.path.join(share, 'config', 'torque_arm_sim.yaml')
+    servo_yaml = share_config('cartesian_stiffness_servo.yaml')
+    sim_yaml = share_config('torque_arm_sim.yaml')
     sim = LaunchConfiguration('sim')
     controller = LaunchConfiguration('controller_name')
     return LaunchDescription([
@@ -41,14 +36,11 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('sim_params', default_value=sim_yaml, description='sim parameter YAML'),
         DeclareLaunchArgument('urdf', default_value='config/urdf/k1607.urdf',
                               description='URDF for /robot_description and /tf (share-relative or absolute)'),
-        Node(package=PACKAGE, executable='cartesian_stiffness_servo', name='cartesian_stiffness_servo',
-             output='screen',
-             parameters=[LaunchConfiguration('servo_params'),
-                         {'algorithm': LaunchConfiguration('algorithm'), 'controller_name': controller}]),
-        Node(package=PACKAGE, executable='torque_arm_sim', name='torque_arm_sim', output='screen',
-             condition=IfCondition(sim),
-             parameters=[LaunchConfiguration('sim_params'), {'controller_name': controller}]),
-        Node(package=PACKAGE, executable='state_publisher', name='state_publisher', output='screen',
-             parameters=[{'urdf_file': LaunchConfiguration('urdf'), 'publish_frequency': 50.0}]),
-        Node(package=PACKAGE, executable='servo_markers', name='servo_markers', output='screen'),
+        package_node('cartesian_stiffness_servo', [
+            LaunchConfiguration('servo_params'),
+            {'algorithm': LaunchConfiguration('algorithm'), 'controller_name': controller}]),
+        package_node('torque_arm_sim', [LaunchConfiguration('sim_params'), {'controller_name': controller}],
+                     condition=IfCondition(sim)),
+        package_node('state_publisher', [{'urdf_file': LaunchConfiguration('urdf'), 'publish_frequency': 50.0}]),
+        package_node('servo_markers'),
     ])

@@ -8,30 +8,21 @@ package's share directory (vsa_cube_sim also with ``config/vsa_cube_sim.yaml``, 
 The same graph without ROS 2: ``vsa-cubebot launch circle_drawing``.
 """
 
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import EqualsSubstitution, LaunchConfiguration
-from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
-PACKAGE = 'vsa_cubebot_control'
+from vsa_cubebot_control.ros2_launch import package_node as node
+from vsa_cubebot_control.ros2_launch import share_config
 
 
 def generate_launch_description() -> LaunchDescription:
-    share = get_package_share_directory(PACKAGE)
-    params = os.path.join(share, 'config', 'circle_drawing.yaml')
-    world = os.path.join(share, 'config', 'vsa_cube_sim.yaml')
+    params = share_config('circle_drawing.yaml')
+    world = share_config('vsa_cube_sim.yaml')
     modules = LaunchConfiguration('modules')
     port = LaunchConfiguration('port')
-
-    def node(executable, parameters, **kwargs):
-        return Node(package=PACKAGE, executable=executable, name=executable, output='screen',
-                    parameters=parameters, **kwargs)
-
     return LaunchDescription([
         DeclareLaunchArgument('modules', default_value='sim', description='sim or serial'),
         DeclareLaunchArgument('port', default_value='', description='serial port of the module bus'),

@@ -19,11 +19,11 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
-PACKAGE = 'vsa_cubebot_control'
+from vsa_cubebot_control.ros2_control_example import ros2_control_setup
+from vsa_cubebot_control.ros2_launch import package_node
 
 
 def _nodes(context):
-    from vsa_cubebot_control.ros2_control_example import ros2_control_setup
     setup = ros2_control_setup(LaunchConfiguration('arm').perform(context))
     describe = PythonExpression(["'", LaunchConfiguration('description'), "' == 'robot_state_publisher'"])
     return [
@@ -33,9 +33,8 @@ def _nodes(context):
              parameters=[str(setup.controllers)]),
         Node(package='controller_manager', executable='spawner', output='screen',
              arguments=setup.spawner_arguments),
-        Node(package=PACKAGE, executable='cartesian_stiffness_servo', name='cartesian_stiffness_servo',
-             output='screen',
-             parameters=[{**setup.servo_parameters, 'algorithm': LaunchConfiguration('algorithm')}]),
+        package_node('cartesian_stiffness_servo',
+                     [{**setup.servo_parameters, 'algorithm': LaunchConfiguration('algorithm')}]),
     ]
 
 

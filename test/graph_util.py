@@ -5,6 +5,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
+from proc_util import make_env, read_until
+
 
 REPO = Path(__file__).resolve().parent.parent
 PARAMS = str(REPO / 'config' / 'circle_drawing.yaml')
@@ -98,13 +102,19 @@ class ParamClient:
 
 def wait_ready(proc, timeout=30):
     """Read a node's stderr until its `started on the` line (returns the lines read) or fail."""
-    deadline = time.monotonic() + timeout
-    lines = []
-    while time.monotonic() < deadline:
-        line = proc.stderr.readline()
-        if not line:
-            break
-        lines.append(line)
-        if 'started on the' in line:
-            return lines
-    raise AssertionError('node not ready: ' + ''.join(lines))
+    return read_until(proc.stderr, 'started on the', timeout, 'node not ready:')
+
+
+def domain_fixtures(domain):
+    """The ``env`` (module scope: a child's environment on ``domain``) and ``probe`` (a fresh
+    :class:`Probe` on ``domain`` per test) fixtures a graph test module binds to its names."""
+    @pytest.fixture(scope='module')
+    def env():
+        return make_env(domain)
+
+    @pytest.fixture
+    def probe():
+        p = Probe(domain)
+        yield p
+        p.close()
+    return env, probe

@@ -1,5 +1,6 @@
 """Process and spin helpers shared by the integration tests (child env on a test domain, stop)."""
 
+import ast
 import os
 import signal
 import subprocess
@@ -41,3 +42,27 @@ def spin_until(transports, predicate, timeout):
         if predicate():
             return True
     return predicate()
+
+
+def read_until(stream, text, timeout, what='text'):
+    """Read ``stream`` (a text pipe) line by line until one holds ``text``; returns the lines read.
+    Fails, with the tail of what was read, at end of stream or after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < deadline:
+        line = stream.readline()
+        if not line:
+            break
+        lines.append(line)
+        if text in line:
+            return lines
+    raise AssertionError(f'{what} {text!r} not seen: {"".join(lines)[-3000:]}')
+
+
+def setup_py_nodes():
+    """The node executables setup.py declares (its ``NODES`` tuple, read without running setup())."""
+    tree = ast.parse((REPO / 'setup.py').read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES' for t in node.targets):
+            return set(ast.literal_eval(node.value))
+    raise AssertionError('setup.py has no NODES tuple')

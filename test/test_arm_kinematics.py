@@ -62,14 +62,22 @@ def test_fk_and_jacobian_match_pinocchio(chain, which):
         np.testing.assert_allclose(ch.position_jacobian(q[k]), Jp[:3], atol=1e-13)
 
 
+FD_STEP = 1e-6   # rad, central differences
+
+
+def _plus_minus(f, q, j, h=FD_STEP):
+    """``f`` at ``q`` with joint ``j`` moved by +h and by -h (rad)."""
+    dq = np.zeros(q.shape[-1])
+    dq[j] = h
+    return f(q + dq), f(q - dq)
+
+
 def test_jacobian_matches_finite_differences(chain):
     q = RNG.uniform(-np.pi, np.pi, (10, 4))
     J = chain.jacobian(q)
-    h = 1e-6
+    h = FD_STEP
     for j in range(4):
-        dq = np.zeros(4)
-        dq[j] = h
-        Tp, Tm = chain.fk(q + dq), chain.fk(q - dq)
+        Tp, Tm = _plus_minus(chain.fk, q, j)
         dp = (Tp[:, :3, 3] - Tm[:, :3, 3]) / (2 * h)
         np.testing.assert_allclose(J[:, :3, j], dp, atol=1e-8)
         for k in range(len(q)):  # angular: log of the relative rotation, base coordinates
@@ -80,11 +88,10 @@ def test_jacobian_matches_finite_differences(chain):
 def test_position_jacobian_derivative_matches_finite_differences(chain):
     q = RNG.uniform(-np.pi, np.pi, (8, 4))
     H = chain.position_jacobian_derivative(q)
-    h = 1e-6
+    h = FD_STEP
     for j in range(4):
-        dq = np.zeros(4)
-        dq[j] = h
-        fd = (chain.position_jacobian(q + dq) - chain.position_jacobian(q - dq)) / (2 * h)
+        plus, minus = _plus_minus(chain.position_jacobian, q, j)
+        fd = (plus - minus) / (2 * h)
         np.testing.assert_allclose(H[..., j], fd, atol=1e-8)
 
 

@@ -22,6 +22,7 @@ from vsa_cubebot_control.bags.writer import McapBagWriter, write_bag
 from vsa_cubebot_control.transport import QoS, create_transport
 from vsa_cubebot_control.transport import messages as m
 
+from bag_recording import sigkilled_recording
 from proc_util import REPO, make_env
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
@@ -270,18 +271,7 @@ def test_bag_repair_of_a_sigkilled_recorder_opens_in_rosbags(tmp_path, run_cli):
     env = make_env(random.SystemRandom().randint(1, 200))
     env['VSA_CUBEBOT_TRANSPORT'] = 'dds'
     out = tmp_path / 'killed.mcap'
-    rec = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'record', '-o', str(out), '/joint_states',
-                            '--quiet', '--chunk-size', '4096', '--chunk-interval', '0.3'], env=env, cwd=REPO,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    pub = subprocess.Popen([sys.executable, PEER, 'publish', '4000', '1000', '--wait-subs', '1', '--linger', '0.5'],
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    part = Path(str(out) + '.part')
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and (not part.is_file() or part.stat().st_size < 16384):
-        time.sleep(0.005)
-    rec.send_signal(signal.SIGKILL)
-    rec.wait(timeout=10)
-    pub.communicate(timeout=60)
+    part = sigkilled_recording(env, out, 16384, timeout=90, cwd=REPO)
     with pytest.raises(Exception):                 # what users hit today: rosbags cannot open it
         with AnyReader([part]) as ar:
             list(ar.messages())

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bag_recording import sigkilled_recording
 from vsa_cubebot_control.bags.reader import BagReader
 from vsa_cubebot_control.bags.writer import repair, write_bag
 from vsa_cubebot_control.transport import QoS
@@ -91,19 +92,7 @@ def test_record_sigint_gives_a_complete_bag(env, tmp_path):
 
 def test_sigkill_leaves_completed_chunks_readable(env, tmp_path):
     out = tmp_path / 'killed.mcap'
-    rec = _cli(env, 'record', '-o', out, '/joint_states', '--quiet', '--chunk-size', '4096',
-               '--chunk-interval', '0.3')
-    _wait_line(rec, 'writing', stream='stderr')
-    pub = _start(env, PEER, 'publish', '4000', '1000', '--wait-subs', '1', '--linger', '0.5')
-    # kill mid-run: once several chunks are on disk (not after a fixed sleep: on a loaded machine
-    # the publisher may not even have started after 2.5 s)
-    part = Path(str(out) + '.part')
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not part.is_file() or part.stat().st_size < 8192):
-        time.sleep(0.005)
-    rec.send_signal(signal.SIGKILL)
-    rec.wait(timeout=10)
-    pub.communicate(timeout=30)
+    part = sigkilled_recording(env, out, 8192)
     assert part.is_file() and not out.exists()
     values, reader = _positions(part)
     assert 100 < len(values) < 4000

@@ -13,8 +13,8 @@ import random
 import numpy as np
 import pytest
 
-from graph_util import ParamClient, Probe, spawn_node
-from proc_util import make_env, stop
+from graph_util import ParamClient, Probe, domain_fixtures, spawn_node
+from proc_util import stop
 from vsa_cubebot_control.nodes._joint_names import preset_names, shaft_names
 from vsa_cubebot_control.nodes._trajectory_msgs import trajectory_msg
 from vsa_cubebot_control.transport import QoS
@@ -27,16 +27,7 @@ PRESET, CMD = '/circle/preset_trajectory', '/vsa_cubes/command'
 NAMES = shaft_names() + preset_names()
 
 
-@pytest.fixture(scope='module')
-def env():
-    return make_env(DOMAIN)
-
-
-@pytest.fixture
-def probe():
-    p = Probe(DOMAIN)
-    yield p
-    p.close()
+env, probe = domain_fixtures(DOMAIN)
 
 
 def plan_values(n=40, preset=0.5):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from proc_util import REPO, make_env
+from proc_util import REPO, make_env, read_until, setup_py_nodes
 from ros2_util import requires_ros2
 
 pytestmark = pytest.mark.integration
@@ -42,16 +42,7 @@ def children(pid):
 
 
 def wait_for(proc, text, timeout=60):
-    deadline = time.monotonic() + timeout
-    seen = []
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        seen.append(line)
-        if text in line:
-            return seen
-    raise AssertionError(f'{text!r} not seen: {"".join(seen)[-3000:]}')
+    return read_until(proc.stdout, text, timeout)
 
 
 @pytest.mark.slow
@@ -148,15 +139,6 @@ GRAPH_NODES = ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'mo
                'state_publisher', 'drawing_markers')
 
 
-def setup_py_nodes():
-    """The node executables setup.py declares (its ``NODES`` tuple, read without running setup())."""
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES' for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no NODES tuple')
-
-
 class _Rec:
     """Stand-in for a launch / launch_ros class: remembers its arguments."""
 
@@ -207,7 +189,7 @@ def test_ros2_launch_file_runs_and_names_only_real_executables_files_and_paramet
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     ld = module.generate_launch_description()
-    assert isinstance(ld, kinds['LaunchDescription']) and shares == ['vsa_cubebot_control']
+    assert isinstance(ld, kinds['LaunchDescription']) and shares and set(shares) == {'vsa_cubebot_control'}
     entities = ld.args[0]
     arguments = {e.args[0]: e.kwargs.get('default_value') for e in entities
                  if isinstance(e, kinds['DeclareLaunchArgument'])}

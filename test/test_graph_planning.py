@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from graph_util import ParamClient, Probe, spawn_node, wait_ready
-from proc_util import make_env, stop
+from graph_util import ParamClient, Probe, domain_fixtures, spawn_node, wait_ready
+from proc_util import stop
 from vsa_cubebot_control.nodes._joint_names import preset_names, shaft_names, stiffness_names
 from vsa_cubebot_control.nodes._trajectory_msgs import parse_trajectory, trajectory_msg
 from vsa_cubebot_control.transport import QoS
@@ -25,16 +25,7 @@ DOMAIN = random.SystemRandom().randint(1, 200)
 EQ, STIFF, PRESET = '/circle/equilibrium_trajectory', '/circle/stiffness_trajectory', '/circle/preset_trajectory'
 
 
-@pytest.fixture(scope='module')
-def env():
-    return make_env(DOMAIN)
-
-
-@pytest.fixture
-def probe():
-    p = Probe(DOMAIN)
-    yield p
-    p.close()
+env, probe = domain_fixtures(DOMAIN)
 
 
 def radius_mm(path: Path) -> float:

@@ -5,7 +5,6 @@ real graph. The overlay is built once per session (conftest.ros2_overlay). Skipp
 reason, where ROS 2 or colcon is absent.
 """
 
-import ast
 import os
 import random
 import signal
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from proc_util import REPO
+from proc_util import REPO, setup_py_nodes
 from ros2_util import overlay_env, requires_ros2
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_ros2]
@@ -28,14 +27,6 @@ PARAMS = {'trajectory_planner': 'circle_drawing.yaml', 'stiffness_optimizer': 'c
           'vsa_cube_sim': 'circle_drawing.yaml', 'cartesian_stiffness_servo': 'cartesian_stiffness_servo.yaml',
           'torque_arm_sim': 'torque_arm_sim.yaml', 'state_publisher': 'circle_drawing.yaml',
           'drawing_markers': 'circle_drawing.yaml', 'servo_markers': 'cartesian_stiffness_servo.yaml'}
-
-
-def setup_py_nodes():
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES' for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no NODES tuple')
 
 
 def _domain():
@@ -137,37 +128,53 @@ class _Probe:
         return self.t.spin_until(predicate, timeout)
 
 
-@pytest.mark.slow
-def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
-    from vsa_cubebot_control.transport import QoS
-    from vsa_cubebot_control.transport.messages import Bool, JointState, JointTrajectory, PointStamped
+def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check):
+    """``ros2 launch`` ``launch_file`` of the overlay; an rclpy probe records ``topics`` (topic ->
+    (type, QoS)) until ``enough(msgs)`` (180 s at most), the launch must still run and list every
+    one of ``nodes``, then ``check(msgs)``. The launch stops cleanly, with no traceback; returns
+    its output."""
     domain = _domain()
     env = overlay_env(ros2_overlay, domain)
-    launch = start(env, 'launch', PKG, 'circle_drawing.launch.py')
+    launch = start(env, 'launch', PKG, launch_file)
     probe = _Probe(domain)
     try:
-        probe.listen(JointTrajectory, '/circle/preset_trajectory', QoS.PLAN)
-        probe.listen(PointStamped, '/vsa_cube_sim/pen_tip', QoS.STREAM)
-        probe.listen(Bool, '/vsa_cube_sim/in_contact', QoS.STREAM)
-        probe.listen(JointState, '/joint_states', QoS.STREAM)
-        assert probe.wait(lambda: probe.msgs['/circle/preset_trajectory'] and len(probe.msgs['/vsa_cube_sim/pen_tip'])
-                          > 200 and probe.msgs['/joint_states'] or launch.poll() is not None, 180), \
+        for topic, (kind, qos) in topics.items():
+            probe.listen(kind, topic, qos)
+        assert probe.wait(lambda: enough(probe.msgs) or launch.poll() is not None, 180), \
             ({t: len(m) for t, m in probe.msgs.items()}, launch.poll())
         assert launch.poll() is None
-        wait_for_nodes(env, ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'module_bridge',
-                             'vsa_cube_sim'))
-        # the pen moves along the circle and stays on the paper (the launch's default reference height)
-        tips = np.array([[m.point.x, m.point.y, m.point.z] for m in probe.msgs['/vsa_cube_sim/pen_tip']])
-        assert np.ptp(tips[:, 0]) > 0.005 or np.ptp(tips[:, 1]) > 0.005, np.ptp(tips, axis=0)
-        assert np.mean([m.data for m in probe.msgs['/vsa_cube_sim/in_contact']]) > 0.9
-        plan = probe.msgs['/circle/preset_trajectory'][-1]
-        assert len(plan.points) == 100 and any('stiffness_preset' in n for n in plan.joint_names)
+        wait_for_nodes(env, nodes)
+        check(probe.msgs)
     finally:
         probe.t.shutdown()
         code, out = stop_group(launch)
     assert code == 0, out[-3000:]
-    assert 'Traceback' not in out and 'deprecated' not in out.lower(), out[-3000:]
-    for node in ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'module_bridge', 'vsa_cube_sim'):
+    assert 'Traceback' not in out, out[-3000:]
+    return out
+
+
+@pytest.mark.slow
+def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
+    from vsa_cubebot_control.transport import QoS
+    from vsa_cubebot_control.transport.messages import Bool, JointState, JointTrajectory, PointStamped
+    nodes = ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'module_bridge', 'vsa_cube_sim')
+
+    def check(msgs):
+        # the pen moves along the circle and stays on the paper (the launch's default reference height)
+        tips = np.array([[m.point.x, m.point.y, m.point.z] for m in msgs['/vsa_cube_sim/pen_tip']])
+        assert np.ptp(tips[:, 0]) > 0.005 or np.ptp(tips[:, 1]) > 0.005, np.ptp(tips, axis=0)
+        assert np.mean([m.data for m in msgs['/vsa_cube_sim/in_contact']]) > 0.9
+        plan = msgs['/circle/preset_trajectory'][-1]
+        assert len(plan.points) == 100 and any('stiffness_preset' in n for n in plan.joint_names)
+
+    out = _launch_and_observe(
+        ros2_overlay, 'circle_drawing.launch.py',
+        {'/circle/preset_trajectory': (JointTrajectory, QoS.PLAN), '/vsa_cube_sim/pen_tip': (PointStamped, QoS.STREAM),
+         '/vsa_cube_sim/in_contact': (Bool, QoS.STREAM), '/joint_states': (JointState, QoS.STREAM)},
+        lambda msgs: msgs['/circle/preset_trajectory'] and len(msgs['/vsa_cube_sim/pen_tip']) > 200
+        and msgs['/joint_states'], nodes, check)
+    assert 'deprecated' not in out.lower(), out[-3000:]
+    for node in nodes:
         assert f'[{node}]: started on the ros transport' in out, node
 
 
@@ -175,22 +182,15 @@ def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
 def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(ros2_overlay):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
-    domain = _domain()
-    env = overlay_env(ros2_overlay, domain)
-    launch = start(env, 'launch', PKG, 'cartesian_stiffness_servo.launch.py')
-    probe = _Probe(domain)
-    try:
-        probe.listen(Float64MultiArray, '/effort_controller/commands', QoS.STREAM)
-        probe.listen(PoseStamped, '/cartesian_stiffness_servo/current_pose', QoS.STREAM)
-        assert probe.wait(lambda: len(probe.msgs['/effort_controller/commands']) > 200
-                          and len(probe.msgs['/cartesian_stiffness_servo/current_pose']) > 20
-                          or launch.poll() is not None, 180), ({t: len(m) for t, m in probe.msgs.items()}, launch.poll())
-        assert launch.poll() is None
-        wait_for_nodes(env, ('cartesian_stiffness_servo', 'torque_arm_sim'))
-        taus = np.array([m.data for m in probe.msgs['/effort_controller/commands'][-100:]])
+
+    def check(msgs):
+        taus = np.array([m.data for m in msgs['/effort_controller/commands'][-100:]])
         assert taus.shape[1] == 7 and np.all(np.isfinite(taus)) and np.abs(taus).max() > 10.0   # holds gravity
-    finally:
-        probe.t.shutdown()
-        code, out = stop_group(launch)
-    assert code == 0, out[-3000:]
-    assert 'Traceback' not in out, out[-3000:]
+
+    _launch_and_observe(
+        ros2_overlay, 'cartesian_stiffness_servo.launch.py',
+        {'/effort_controller/commands': (Float64MultiArray, QoS.STREAM),
+         '/cartesian_stiffness_servo/current_pose': (PoseStamped, QoS.STREAM)},
+        lambda msgs: len(msgs['/effort_controller/commands']) > 200
+        and len(msgs['/cartesian_stiffness_servo/current_pose']) > 20,
+        ('cartesian_stiffness_servo', 'torque_arm_sim'), check)

@@ -54,6 +54,34 @@ def ser(msg):
     return m.serialize(msg)
 
 
+BAD_VALUES = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}
+
+
+def stamped_attack(kind, msg, put_bad, burst):
+    """The attacks every stamped input shares, on the good ``msg``: ``put_bad(msg, value)`` writes a
+    NaN, inf or huge value into one field; a header stamp 100 s ahead or behind; ``burst(msg)``
+    gives the burst's samples; an undecodable frame_id. Serialized samples; any other kind (e.g.
+    'good') sends ``msg`` as it is."""
+    if kind in BAD_VALUES:
+        put_bad(msg, BAD_VALUES[kind])
+    elif kind in ('future_stamp', 'past_stamp'):
+        msg.header.stamp = now_time(+100.0 if kind == 'future_stamp' else -100.0)
+    elif kind == 'burst':
+        return burst(msg)
+    elif kind == 'undecodable':
+        msg.header.frame_id = MARK
+        return undecodable(msg)
+    return [ser(msg)]
+
+
+def burst_of(put_nan):
+    """A burst: BURST copies of the message after ``put_nan(msg)``."""
+    def burst(msg):
+        put_nan(msg)
+        return [ser(msg)] * BURST
+    return burst
+
+
 # ------------------------------------------------------------------ inputs: good message + attacks
 def eq_plan():
     t = np.arange(12) * 0.5
@@ -65,24 +93,15 @@ def trajectory_attack(names, values_fn, kind):
     """Attacks on a JointTrajectory plan/command with joint ``names`` and good values ``values_fn()``."""
     t, v = values_fn()
     msg = trajectory_msg(names, t, v)
-    if kind in ('nan', 'inf', 'huge'):
-        msg.points[len(t) // 2].positions[1] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
-    elif kind == 'wrong_length':
+    if kind == 'wrong_length':
         msg.points[0].positions = msg.points[0].positions[:-1]
     elif kind == 'unknown_name':
         msg.joint_names = list(msg.joint_names[:-1]) + ['intruder_joint']
     elif kind == 'empty':
         msg = m.JointTrajectory()
-    elif kind == 'future_stamp':
-        msg.header.stamp = now_time(+100.0)
-    elif kind == 'past_stamp':
-        msg.header.stamp = now_time(-100.0)
-    elif kind == 'burst':
-        msg.points[0].positions[0] = math.nan
-        return [ser(msg)] * BURST
-    elif kind == 'undecodable':
-        msg.header.frame_id = MARK
-        return undecodable(msg)
+    else:
+        return stamped_attack(kind, msg, lambda msg, x: msg.points[len(t) // 2].positions.__setitem__(1, x),
+                              burst_of(lambda msg: msg.points[0].positions.__setitem__(0, math.nan)))
     return [ser(msg)]
 
 
@@ -100,25 +119,16 @@ def measurement_attack(kind):
     pos = [0.1] * 12
     msg = m.JointState(header=m.Header(stamp=now_time()), name=list(names), position=list(pos),
                        velocity=[0.0] * 12, effort=[0.0] * 12)
-    if kind in ('nan', 'inf', 'huge'):
-        msg.position[2] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
-    elif kind == 'wrong_length':
+    if kind == 'wrong_length':
         msg.velocity = [0.0] * 5
         msg.position[2] = math.nan            # and a bad value where a value is present
     elif kind == 'unknown_name':
         msg.name = ['intruder'] * 12
     elif kind == 'empty':
         msg = m.JointState()
-    elif kind == 'future_stamp':
-        msg.header.stamp = now_time(+100.0)
-    elif kind == 'past_stamp':
-        msg.header.stamp = now_time(-100.0)
-    elif kind == 'burst':
-        msg.position[2] = math.nan
-        return [ser(msg)] * BURST
-    elif kind == 'undecodable':
-        msg.header.frame_id = MARK
-        return undecodable(msg)
+    else:
+        return stamped_attack(kind, msg, lambda msg, x: msg.position.__setitem__(2, x),
+                              burst_of(lambda msg: msg.position.__setitem__(2, math.nan)))
     return [ser(msg)]
 
 
@@ -135,28 +145,24 @@ FIGURE3 = [0.0, -0.97810, 0.0, -0.87510, 0.0, -1.28849, 0.0]
 def joint_state_attack(kind):
     msg = m.JointState(header=m.Header(stamp=now_time()), name=list(K1607), position=list(FIGURE3),
                        velocity=[0.0] * 7, effort=[0.0] * 7)
-    if kind in ('nan', 'inf', 'huge'):
-        msg.position[3] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
-    elif kind == 'wrong_length':
+    if kind == 'wrong_length':
         msg.position = msg.position[:5]
     elif kind == 'unknown_name':
         msg.name = K1607[:6] + ['intruder']
     elif kind == 'empty':
         msg = m.JointState()
-    elif kind == 'future_stamp':
-        msg.header.stamp = now_time(+100.0)
-    elif kind == 'past_stamp':
-        msg.header.stamp = now_time(-100.0)
-    elif kind == 'burst':
-        msgs = []
-        for _ in range(BURST):
-            msg.header.stamp = now_time(+100.0)
-            msgs.append(ser(msg))
-        return msgs
-    elif kind == 'undecodable':
-        msg.header.frame_id = MARK
-        return undecodable(msg)
+    else:
+        return stamped_attack(kind, msg, lambda msg, x: msg.position.__setitem__(3, x), future_stamped_burst)
     return [ser(msg)]
+
+
+def future_stamped_burst(msg):
+    """BURST samples, each stamped 100 s ahead when it is made."""
+    msgs = []
+    for _ in range(BURST):
+        msg.header.stamp = now_time(+100.0)
+        msgs.append(ser(msg))
+    return msgs
 
 
 def joint_state_outcome(kind):
@@ -169,24 +175,15 @@ def joint_state_outcome(kind):
 def pose_attack(kind):
     msg = m.PoseStamped(header=m.Header(frame_id='base_link', stamp=now_time()),
                         pose=m.Pose(position=m.Point(x=0.5, y=0.1, z=0.8), orientation=m.Quaternion(w=1.0)))
-    if kind in ('nan', 'inf', 'huge'):
-        msg.pose.position.y = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
-    elif kind == 'unknown_name':
+    if kind == 'unknown_name':
         msg.header.frame_id = 'intruder_frame'
     elif kind == 'empty':
         msg = m.PoseStamped(pose=m.Pose(orientation=m.Quaternion(w=0.0)))     # a zero quaternion
-    elif kind == 'future_stamp':
-        msg.header.stamp = now_time(+100.0)
-    elif kind == 'past_stamp':
-        msg.header.stamp = now_time(-100.0)
-    elif kind == 'burst':
-        msg.pose.position.x = math.nan
-        return [ser(msg)] * BURST
-    elif kind == 'undecodable':
-        msg.header.frame_id = MARK
-        return undecodable(msg)
-    elif kind == 'wrong_length':
+    elif kind == 'wrong_length':   # a pose has no length
         return None
+    else:
+        return stamped_attack(kind, msg, lambda msg, x: setattr(msg.pose.position, 'y', x),
+                              burst_of(lambda msg: setattr(msg.pose.position, 'x', math.nan)))
     return [ser(msg)]
 
 
@@ -200,21 +197,28 @@ def labelled(data):
                                                                                       stride=len(data))]), data=data)
 
 
-def stiffness_attack(kind):
-    data = [12000.0] * 3 + [1200.0] * 3
-    if kind in ('nan', 'inf', 'huge'):
-        data[2] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
+def array_attack(kind, good, bad_index, burst_value):
+    """The attacks every Float64MultiArray input shares, on a message of ``good`` values: a NaN,
+    inf or huge entry at ``bad_index``, one entry short, empty, a burst of ``burst_value``, an
+    undecodable sample. Serialized samples; any other kind sends ``good`` as it is."""
+    data = list(good)
+    if kind in BAD_VALUES:
+        data[bad_index] = BAD_VALUES[kind]
     elif kind == 'wrong_length':
-        data = data[:5]
+        data = data[:-1]
     elif kind == 'empty':
         data = []
     elif kind == 'burst':
-        return [ser(m.Float64MultiArray(data=[1e308] * 6))] * BURST
+        return [ser(m.Float64MultiArray(data=[burst_value] * len(good)))] * BURST
     elif kind == 'undecodable':
         return undecodable(labelled(data))
-    elif kind in ('unknown_name', 'future_stamp', 'past_stamp'):
-        return None
     return [ser(m.Float64MultiArray(data=data))]
+
+
+def stiffness_attack(kind):
+    if kind in ('unknown_name', 'future_stamp', 'past_stamp'):
+        return None
+    return array_attack(kind, [12000.0] * 3 + [1200.0] * 3, 2, 1e308)
 
 
 def stiffness_outcome(kind):
@@ -225,26 +229,16 @@ def stiffness_outcome(kind):
 
 def effort_attack(kind):
     data = [0.0] * 7
-    if kind in ('nan', 'inf', 'huge'):
-        data[1] = {'nan': math.nan, 'inf': math.inf, 'huge': 1e300}[kind]
-    elif kind == 'wrong_length':
-        data = data[:6]
-    elif kind == 'empty':
-        data = []
-    elif kind == 'burst':
-        return [ser(m.Float64MultiArray(data=[1e300] * 7))] * BURST
-    elif kind == 'undecodable':
-        return undecodable(labelled(data))
-    elif kind == 'unknown_name':     # a layout label that is not a stamp: not used for safety
+    if kind == 'unknown_name':     # a layout label that is not a stamp: not used for safety
         msg = m.Float64MultiArray(layout=m.MultiArrayLayout(dim=[m.MultiArrayDimension(label='intruder', size=7,
                                                                                           stride=7)]), data=data)
         return [ser(msg)]
-    elif kind in ('future_stamp', 'past_stamp'):   # the latency label (not a header) far off
+    if kind in ('future_stamp', 'past_stamp'):   # the latency label (not a header) far off
         sec = time.time() + (100.0 if kind == 'future_stamp' else -100.0)
         msg = m.Float64MultiArray(layout=m.MultiArrayLayout(dim=[m.MultiArrayDimension(
             label=f'joints stamp={int(sec)}.000000000', size=7, stride=7)]), data=data)
         return [ser(msg)]
-    return [ser(m.Float64MultiArray(data=data))]
+    return array_attack(kind, data, 1, 1e300)
 
 
 def effort_outcome(kind):

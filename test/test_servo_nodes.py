@@ -614,7 +614,7 @@ def test_launch_file_is_valid_and_builds_if_launch_ros_imports(monkeypatch):
     tree = ast.parse(path.read_text())
     assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description' for n in tree.body)
     text = path.read_text()
-    assert "executable='cartesian_stiffness_servo'" in text and "executable='torque_arm_sim'" in text
+    assert "package_node('cartesian_stiffness_servo'" in text and "package_node('torque_arm_sim'" in text
     if ROS2_CLI_MISSING or RCLPY_MISSING:
         pytest.skip(ROS2_CLI_MISSING or RCLPY_MISSING)
     import importlib.util

@@ -5,7 +5,7 @@ client with ``clientid=<id>;``, then ``typehash=<RIHS01 of the request / respons
 ``rmw_send_response`` waits up to 100 ms for the client's reply reader (found by its clientid)
 to match before it writes the reply. A client whose request writer has matched before its reply
 reader (lopsided discovery) would otherwise never get its reply. Checked here with a plain
-Cyclone client that follows those rules; tests/test_ros2_cli.py runs the real ros2cli.
+Cyclone client that follows those rules; test/test_ros2_cli.py runs the real ros2cli.
 """
 
 import random

@@ -77,7 +77,11 @@ def _same(a, b):
         fc.encode_float64_multi_array(a) == fc.encode_float64_multi_array(b)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+#: hypothesis settings of the byte-equality properties (each case is cheap; no deadline on a loaded machine)
+FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@FUZZ
 @given(msg=JOINT_STATES)
 def test_joint_state_bytes_equal_cyclonedds_and_rosbags(msg):
     ours = fc.encode_joint_state(msg)
@@ -86,7 +90,7 @@ def test_joint_state_bytes_equal_cyclonedds_and_rosbags(msg):
     assert fc.encode_joint_state(msg) == ours            # second time through the name cache
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@FUZZ
 @given(msg=JOINT_STATES)
 def test_joint_state_decodes_as_cyclonedds(msg):
     raw = msg.serialize()
@@ -102,7 +106,7 @@ def test_joint_state_decodes_as_cyclonedds(msg):
     assert _same(fc.decode_joint_state(theirs_raw), msg)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@FUZZ
 @given(msg=ARRAYS)
 def test_float64_multi_array_bytes_and_decode(msg):
     ours = fc.encode_float64_multi_array(msg)

@@ -9,7 +9,7 @@ from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport import messages as m
 
 DOCS = Path(__file__).resolve().parent.parent / 'msg_docs'
-#: topics of the team's topic contract (TOPICS.md), both graphs, plus /clock for replay
+#: topics of the topic contract (msg_docs/README.md, topics.py), both graphs, plus /clock for replay
 CONTRACT = {
     '/circle/desired_path': ('nav_msgs/msg/Path', 'PLAN'),
     '/circle/equilibrium_trajectory': ('trajectory_msgs/msg/JointTrajectory', 'PLAN'),

@@ -6,9 +6,9 @@ a still at the end of the window, ``.gif`` = an animation of it.
 """
 
 import argparse
+import sys
 
 from ._bag_options import add_window_arguments
-import sys
 
 HELP = 'draw a bag (arm, surface, paths, stiffness ellipsoids) as a PNG still or a GIF animation'
 

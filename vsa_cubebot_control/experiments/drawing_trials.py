@@ -339,49 +339,40 @@ def records(setup: DrawingSetup, runs: Sequence[TrialRun]) -> List[TrialRecord]:
     return [run.record(setup.design.positions) for run in runs]
 
 
+def _markdown_table(title: str, header: Sequence[str], rows: Sequence[Sequence[str]]) -> List[str]:
+    """A bold title, a markdown table of ``rows`` (cells already formatted) and a blank line;
+    nothing without rows."""
+    if not rows:
+        return []
+    return [f'**{title}**', '', '| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header),
+            *('| ' + ' | '.join(row) + ' |' for row in rows), '']
+
+
 def format_tables(result: Dict[str, Any]) -> str:
     """Markdown tables of a :func:`run_offline` result (trials, sweep, sag, claims)."""
-    lines = []
+    def trial_row(r):
+        rep = r.get('lap_repeatability_mm')
+        return (r['name'], f"{r['reference_height_mm']:+.2f}", f"{r['mse_mm2']:.2f}", f"{100 * r['contact_share']:.1f}",
+                f"{r['peak_force_n']:.2f}", f"{r['mean_force_n']:.2f}", f"{r['max_error_mm']:.2f}",
+                '-' if rep is None else f'{rep:.3f}', f"{r['min_clearance_mm'] * 1e3:.1f}")
 
-    def trials_table(rows, title):
-        if not rows:
-            return
-        lines.append(f'**{title}**')
-        lines.append('')
-        lines.append('| trial | ref (mm) | MSE (mm^2) | contact (%) | peak N (N) | mean N (N) | max err (mm) | lap repeat (mm) | min clearance (um) |')
-        lines.append('|---|---|---|---|---|---|---|---|---|')
-        for r in rows:
-            rep = r.get('lap_repeatability_mm')
-            lines.append(f"| {r['name']} | {r['reference_height_mm']:+.2f} | {r['mse_mm2']:.2f} | "
-                         f"{100 * r['contact_share']:.1f} | {r['peak_force_n']:.2f} | {r['mean_force_n']:.2f} | "
-                         f"{r['max_error_mm']:.2f} | {'-' if rep is None else f'{rep:.3f}'} | "
-                         f"{r['min_clearance_mm'] * 1e3:.1f} |")
-        lines.append('')
-
-    trials_table(result.get('trials', []), 'Trials with gravity compensation, same reference height')
-    trials_table(result.get('trials_without_gravity_compensation', []),
-                 'Trials without gravity compensation, reference set for the sagging compliant arm')
-    sweep = result.get('sweep_trial_I', [])
-    if sweep:
-        lines.append('**Trial I reference-height sweep**')
-        lines.append('')
-        lines.append('| ref (mm) | contact (%) | peak N (N) | mean N (N) | MSE (mm^2) |')
-        lines.append('|---|---|---|---|---|')
-        for r in sweep:
-            lines.append(f"| {r['reference_height_mm']:+.2f} | {100 * r['contact_share']:.1f} | "
-                         f"{r['peak_force_n']:.2f} | {r['mean_force_n']:.2f} | {r['mse_mm2']:.2f} |")
-        lines.append('')
-    sag = result.get('gravity_sag', [])
-    if sag:
-        lines.append('**Free arm at the first circle point: pen displacement from the plan**')
-        lines.append('')
-        lines.append('| trial presets | without: normal (mm) | without: in-plane (mm) | without: max joint sag (rad) | with: normal (mm) | with: in-plane (mm) |')
-        lines.append('|---|---|---|---|---|---|')
-        for r in sag:
-            lines.append(f"| {r['trial']} | {r['uncompensated_normal_mm']:+.2f} | {r['uncompensated_in_plane_mm']:.2f} | "
-                         f"{r['uncompensated_joint_sag_rad']:.3f} | {r['compensated_normal_mm']:+.1e} | "
-                         f"{r['compensated_in_plane_mm']:.1e} |")
-        lines.append('')
+    trial_header = ('trial', 'ref (mm)', 'MSE (mm^2)', 'contact (%)', 'peak N (N)', 'mean N (N)', 'max err (mm)',
+                    'lap repeat (mm)', 'min clearance (um)')
+    lines = _markdown_table('Trials with gravity compensation, same reference height', trial_header,
+                            [trial_row(r) for r in result.get('trials', [])])
+    lines += _markdown_table('Trials without gravity compensation, reference set for the sagging compliant arm',
+                             trial_header, [trial_row(r) for r in result.get('trials_without_gravity_compensation', [])])
+    lines += _markdown_table('Trial I reference-height sweep',
+                             ('ref (mm)', 'contact (%)', 'peak N (N)', 'mean N (N)', 'MSE (mm^2)'),
+                             [(f"{r['reference_height_mm']:+.2f}", f"{100 * r['contact_share']:.1f}",
+                               f"{r['peak_force_n']:.2f}", f"{r['mean_force_n']:.2f}", f"{r['mse_mm2']:.2f}")
+                              for r in result.get('sweep_trial_I', [])])
+    lines += _markdown_table('Free arm at the first circle point: pen displacement from the plan',
+                             ('trial presets', 'without: normal (mm)', 'without: in-plane (mm)',
+                              'without: max joint sag (rad)', 'with: normal (mm)', 'with: in-plane (mm)'),
+                             [(r['trial'], f"{r['uncompensated_normal_mm']:+.2f}", f"{r['uncompensated_in_plane_mm']:.2f}",
+                               f"{r['uncompensated_joint_sag_rad']:.3f}", f"{r['compensated_normal_mm']:+.1e}",
+                               f"{r['compensated_in_plane_mm']:.1e}") for r in result.get('gravity_sag', [])])
     for key, title in (('claims', 'Paper claims, with compensation'),
                        ('claims_without_gravity_compensation', 'Paper claims, without compensation')):
         if result.get(key):

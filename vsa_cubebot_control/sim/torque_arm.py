@@ -226,7 +226,7 @@ class TorqueArmSim:
         rhs = [((t + o) - nl + f) * dt for t, o, nl, f in
                zip(tau.tolist(), self.torque_offset.tolist(), data.nle.tolist(), f_expl)]
         self.friction_torque[:] = f_expl
-        dv = self._solve_stick_slip_fast(A, np.array(rhs), v, fr)
+        dv = self._solve_stick_slip(A, np.array(rhs), v, fr)
         v_new = (v + dv).tolist()
         # stuck joints and slide directions after the solve (a breakaway changes both)
         for i, (vn, vi, st, si, sd) in enumerate(zip(v_new, vl, self._stuck.tolist(), s, self._slide_dir.tolist())):
@@ -239,8 +239,10 @@ class TorqueArmSim:
         self.q = q + dt * self.qdot
         self.t += dt
 
-    def _solve_stick_slip_fast(self, A, rhs, v, fr) -> np.ndarray:
-        """:meth:`_solve_stick_slip` with the index sets of each stuck pattern computed once."""
+    def _solve_stick_slip(self, A, rhs, v, fr) -> np.ndarray:
+        """Velocity change ``dv`` of the implicit step with stuck joints held (dv = -v) and, while a
+        stuck joint would need more than its stiction torque, that joint breaking away (the worst
+        first); the index sets of each stuck pattern are computed once and cached. Both steps use it."""
         n = len(v)
         stuck = self._stuck
         for _ in range(n + 1):
@@ -257,31 +259,7 @@ class TorqueArmSim:
                 dv[f] = np.linalg.solve(A[ff], rhs[f] - A[fs] @ dv[st])
             if not any_stuck:
                 return dv
-            need = (A[st] @ dv - rhs[st]) / self.dt
-            ratio = np.abs(need) / fr.stiction[idx]
-            worst = int(np.argmax(ratio))
-            if ratio[worst] <= 1.0:
-                self.friction_torque[idx] = need
-                return dv
-            j = idx[worst]
-            stuck[j] = False
-            self._slide_dir[j] = -np.sign(need[worst])
-            rhs[j] += self.dt * (-fr.stiction[j] * self._slide_dir[j])
-        return dv
-
-    def _solve_stick_slip(self, A, rhs, v, fr) -> np.ndarray:
-        n = len(v)
-        stuck = self._stuck
-        for _ in range(n + 1):
-            dv = np.empty(n)
-            f = ~stuck
-            dv[stuck] = -v[stuck]
-            if np.any(f):
-                dv[f] = np.linalg.solve(A[np.ix_(f, f)], rhs[f] - A[np.ix_(f, stuck)] @ dv[stuck])
-            if not np.any(stuck):
-                return dv
-            need = (A[stuck] @ dv - rhs[stuck]) / self.dt       # friction torque the stuck joints need
-            idx = np.flatnonzero(stuck)
+            need = (A[st] @ dv - rhs[st]) / self.dt       # friction torque the stuck joints need
             ratio = np.abs(need) / fr.stiction[idx]
             worst = int(np.argmax(ratio))
             if ratio[worst] <= 1.0:
