@@ -123,6 +123,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
         cpus = sorted(os.sched_getaffinity(0))
         sim_env[runner.AFFINITY_ENV_VAR], other_env[runner.AFFINITY_ENV_VAR] = str(cpus[0]), str(cpus[-1])
+    # streamed: the children's live stdout/stderr, read back after the run (not an output file)
     logs = {name: open(os.path.join(out_dir, f'{name}.log'), 'w+') for name in ('sim', 'other')}
     sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', transport,
                             '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],

@@ -1,6 +1,9 @@
 """The agreed architecture: math cores never reach middleware, nodes hold no algorithm."""
 
 import ast
+import io
+import re
+import tokenize
 from pathlib import Path
 
 import pytest
@@ -130,8 +133,9 @@ def test_metrics_are_pure():
 
 
 def test_analysis_sits_on_bags_and_metrics():
-    """analysis/ reads bags (bags/), decodes messages (transport.messages), measures (metrics/), plots."""
-    allowed = {'errors', 'bags', 'metrics', 'analysis', 'transport', 'plotting'}
+    """analysis/ reads bags (bags/), decodes messages (transport.messages), measures (metrics/), plots,
+    and finds the package's topics by their contract names (topics.py)."""
+    allowed = {'errors', 'bags', 'metrics', 'analysis', 'transport', 'plotting', 'topics'}
     offenders = [f'{f} imports {n}' for f, n in _package_imports('analysis') if _room(n) not in allowed]
     offenders += [f'{f} imports {n}' for f, n in _package_imports('analysis')
                   if _room(n) == 'transport' and n != 'vsa_cubebot_control.transport.messages']
@@ -283,3 +287,278 @@ def test_viz_reads_bags_and_urdfs_only_no_middleware():
             if any(name == b or name.startswith(b + '.') for b in banned):
                 offenders.append(f'{path.relative_to(PKG)} imports {name}')
     assert not offenders, offenders
+
+
+# ---------------------------------------------------------------- who may import whom (one table)
+
+#: Room (folder or floor module of the package) -> the rooms it may import. README's "Layout"
+#: table shows the same (test_readme_layout_table_matches). ``parameter_table`` (one table per
+#: node: name, type, default, range, unit) arrives with the parameter-table branch (issue 12 item 3). Arrows point down: the math cores use
+#: only each other and the floor; bags/ is generic; analysis/ and viz/ read bags; nodes/ wire cores
+#: to topics; experiments/ sit on everything but commands/; commands/ may use all.
+FLOOR = ('errors', 'config_files', 'rotations', 'output_files', 'plotting', 'topics', 'parameter_table')
+MAY_IMPORT = {
+    'arm': {'errors'},
+    'stiffness': {'errors', 'arm'},
+    'vsa': {'errors', 'config_files'},
+    'servo': {'errors', 'rotations', 'parameter_table'},
+    'sim': {'errors', 'config_files', 'arm', 'servo', 'vsa', 'metrics', 'parameter_table'},
+    'metrics': {'errors', 'rotations'},
+    'transport': {'errors', 'config_files', 'parameter_table'},
+    'bags': {'__init__', 'errors', 'transport', 'output_files'},
+    'analysis': {'errors', 'bags', 'metrics', 'transport', 'plotting', 'topics'},
+    'viz': {'errors', 'bags', 'transport', 'output_files', 'plotting', 'rotations', 'topics'},
+    'nodes': {'__init__', *FLOOR, 'arm', 'stiffness', 'vsa', 'servo', 'sim', 'transport', 'bags', 'viz',
+              'design_setup', 'arm_setup'},
+    'experiments': {'__init__', *FLOOR, 'arm', 'stiffness', 'vsa', 'servo', 'sim', 'metrics', 'transport', 'bags',
+                    'analysis', 'viz', 'design_setup', 'arm_setup', 'urdf_setup', 'launcher'},
+    'commands': None,   # anything: one module per sub-command, at the top
+    # the floor: shared by the rooms above, importing only what sits below it
+    'errors': set(), 'output_files': set(), 'rotations': {'errors'},
+    'config_files': {'__init__', 'errors'}, 'plotting': {'output_files'}, 'topics': {'transport'},
+    'parameter_table': {'errors'},
+    'launcher': {'errors'}, 'ros2_launch': {'__init__'}, 'ros2_control_example': {'config_files', 'errors'},
+    'design_setup': {'errors', 'config_files', 'arm', 'stiffness', 'vsa', 'sim'},
+    'arm_setup': {'errors', 'config_files', 'servo'},
+    'urdf_setup': {'errors', 'config_files', 'design_setup', 'servo', 'sim', 'vsa'},
+    'cli': {'__init__', 'errors'},
+}
+
+
+def _module_room(name: str) -> str:
+    """The room of an imported ``vsa_cubebot_control[.room[...]]`` name (``__init__`` for the package's own names)."""
+    room = _room(name)
+    return '__init__' if room in ('', '__version__', 'PACKAGE_NAME') else room
+
+
+def room_offenders(pkg: Path, table=MAY_IMPORT):
+    """``file imports name`` for every package import that the table does not allow (and every
+    module of a room the table does not know)."""
+    offenders = []
+    for path in sorted(pkg.rglob('*.py')):
+        rel = path.relative_to(pkg)
+        room = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+        if room == '__init__':
+            continue
+        if room not in table:
+            offenders.append(f'{rel}: room {room!r} is not in the layout table')
+            continue
+        allowed = table[room]
+        if allowed is None:
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        package = '.'.join((pkg.name,) + rel.with_suffix('').parts[:-1])
+        for node in ast.walk(tree):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split('.')[:len(package.split('.')) - node.level + 1]
+                    module = '.'.join(base + ([node.module] if node.module else []))
+                else:
+                    module = node.module or ''
+                names = [f'{module}.{a.name}' for a in node.names]
+            for name in names:
+                if name.split('.')[0] != pkg.name:
+                    continue
+                target = _module_room(name)
+                if target != room and target not in allowed:
+                    offenders.append(f'{rel}:{node.lineno} imports {name} ({room} may import {sorted(allowed)})')
+    return offenders
+
+
+def test_rooms_import_only_what_the_layout_allows():
+    offenders = room_offenders(PKG)
+    assert not offenders, offenders
+
+
+@pytest.mark.parametrize('room, source', [
+    ('bags', 'from ..analysis import bag_analysis\n'),            # bags/ stays generic
+    ('bags', 'from ..experiments.paper_report import Trial\n'),
+    ('metrics', 'from ..nodes import _stamps\n'),                  # metrics are pure
+    ('metrics', 'import vsa_cubebot_control.transport.messages\n'),
+    ('servo', 'from ..transport import QoS\n'),                   # math cores know no middleware
+    ('arm', 'from ..nodes._stamps import time_msg\n'),
+    ('nodes', 'from ..experiments import graph_demo\n'),          # only commands/ and bench/ use experiments/
+    ('analysis', 'from ..nodes import state_publisher\n'),
+    ('newroom', 'x = 1\n'),                                        # every room is in the table
+])
+def test_the_layout_rule_catches_a_wrong_arrow(tmp_path, room, source):
+    """The checker reports a forbidden import, so the rule above can fail."""
+    pkg = tmp_path / 'vsa_cubebot_control'
+    (pkg / room).mkdir(parents=True)
+    (pkg / '__init__.py').write_text('')
+    (pkg / room / '__init__.py').write_text('')
+    (pkg / room / 'probe.py').write_text(source)
+    assert room_offenders(pkg), source
+
+
+def test_readme_layout_table_matches():
+    """README's "Layout" table lists each room with what it may import, the same as MAY_IMPORT."""
+    text = (PKG.parent / 'README.md').read_text()
+    section = text.split('\n## Layout', 1)[1].split('\n## ', 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        if len(cells) == 3 and cells[0].startswith('`') and cells[0].endswith('/`'):
+            rows[cells[0].strip('`/')] = cells[2]
+    folders = {p.name for p in PKG.iterdir() if p.is_dir() and (p / '__init__.py').is_file()}
+    assert set(rows) == folders, (sorted(rows), sorted(folders))
+    for room, cell in rows.items():
+        allowed = MAY_IMPORT[room]
+        if allowed is None:
+            assert 'anything' in cell, (room, cell)
+            continue
+        named = set(re.findall(r'`([a-z_]+)/?`', cell))
+        permitted = {r for r in allowed if r != '__init__'} - (set(FLOOR) if 'the floor' in cell else set())
+        present = {r for r in permitted if (PKG / r).is_dir() or (PKG / f'{r}.py').is_file()}
+        # README names exactly what the table permits (a permitted module may still be on its way)
+        assert present <= named <= permitted, (room, sorted(named), sorted(permitted))
+
+
+# ---------------------------------------------------------------- topic names: one source
+
+#: Files still naming topics in literals: being edited on the params branch (issue 12 items 3, 7);
+#: their names move to topics.py when that branch lands.
+TOPIC_LITERALS_PENDING = {'nodes/module_bridge.py', 'nodes/cartesian_stiffness_servo.py'}
+#: ROS 2 conventions that the layers below topics.py implement themselves (bags' replay publishes
+#: /clock, the transports follow it for use_sim_time, the recorder skips /rosout ...).
+ROS_CONVENTIONS_BELOW_TOPICS = {('bags', '/clock'), ('transport', '/clock')}
+
+
+def _contract_topics():
+    from vsa_cubebot_control import topics
+    return {v: k for k, v in vars(topics).items() if k.isupper() and isinstance(v, str) and v.startswith('/')}
+
+
+def _string_literals(path: Path):
+    """(line, value) of the string constants of ``path`` that are not docstrings."""
+    tree = ast.parse(path.read_text())
+    docs = {id(n.body[0].value) for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs:
+            yield node.lineno, node.value
+
+
+def topic_literal_offenders(pkg: Path, names, pending=frozenset(), conventions=frozenset()):
+    offenders = []
+    for path in sorted(pkg.rglob('*.py')):
+        rel = str(path.relative_to(pkg))
+        if rel == 'topics.py' or rel in pending:
+            continue
+        for line, value in _string_literals(path):
+            if value in names and (rel.split('/')[0], value) not in conventions:
+                offenders.append(f'{rel}:{line} {value!r} (use topics.{names[value]})')
+    return offenders
+
+
+def test_topic_names_are_written_in_topics_py_only():
+    """A topic of the contract is named once, in topics.py; everyone else imports the name."""
+    offenders = topic_literal_offenders(PKG, _contract_topics(), TOPIC_LITERALS_PENDING, ROS_CONVENTIONS_BELOW_TOPICS)
+    assert not offenders, offenders
+
+
+def test_the_topic_rule_catches_a_literal(tmp_path):
+    pkg = tmp_path / 'vsa_cubebot_control'
+    (pkg / 'viz').mkdir(parents=True)
+    (pkg / 'viz' / 'probe.py').write_text('"""Reads /vsa_cube_sim/pen_tip (a docstring may say so)."""\n'
+                                          "TIP = '/vsa_cube_sim/pen_tip'\n")
+    offenders = topic_literal_offenders(pkg, _contract_topics())
+    assert offenders == ["viz/probe.py:2 '/vsa_cube_sim/pen_tip' (use topics.PEN_TIP)"], offenders
+
+
+def test_every_contract_topic_has_its_page_and_every_page_its_name():
+    """topics.py and msg_docs/ list the same topics (``/a/b`` -> ``msg_docs/a__b.md``)."""
+    pages = {p.stem for p in (PKG.parent / 'msg_docs').glob('*.md') if p.name != 'README.md'}
+    named = {topic[1:].replace('/', '__') for topic in _contract_topics()}
+    assert named == pages, (sorted(named - pages), sorted(pages - named))
+
+
+# ---------------------------------------------------------------- hygiene rules
+
+def test_pyplot_is_imported_through_plotting_only():
+    """plotting.pyplot() picks the Agg backend first; a direct ``import matplotlib.pyplot`` elsewhere
+    could pick an interactive one."""
+    offenders = []
+    for path in _project_files():
+        if path.name == 'plotting.py':
+            continue
+        offenders += [f'{path.relative_to(PKG.parent)} imports {n}' for n in _imported_names(path)
+                      if n.startswith('matplotlib.pyplot') or n == 'matplotlib.pyplot' or n == 'pylab']
+    assert not offenders, offenders
+
+
+def write_offenders(paths, own_files=frozenset()):
+    """``open(x, 'w'...)`` / ``'a'`` / ``'x'`` calls whose target is not the temporary file (``tmp``)
+    of an output_files.atomic_output callback, outside ``own_files``; a live stream (a child's log)
+    says ``# streamed:`` and why on the line before."""
+    offenders = []
+    for path in paths:
+        if path.name in own_files:
+            continue
+        lines = path.read_text().splitlines()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.Call) and getattr(node.func, 'id', None) == 'open' and node.args):
+                continue
+            mode = node.args[1] if len(node.args) > 1 else next((k.value for k in node.keywords if k.arg == 'mode'), None)
+            if isinstance(mode, ast.Constant) and isinstance(mode.value, str) and set(mode.value) & set('wax'):
+                target = node.args[0]
+                streamed = node.lineno > 1 and '# streamed:' in lines[node.lineno - 2]
+                if not (isinstance(target, ast.Name) and target.id == 'tmp') and not streamed:
+                    offenders.append(f'{path}:{node.lineno} open({ast.unparse(target)}, {mode.value!r})')
+    return offenders
+
+
+def test_files_are_written_through_output_files():
+    """Every file the package, its benches and tools write goes through output_files (temp + rename):
+    the only ``open(..., 'w')`` calls write the temporary file of an atomic_output callback."""
+    offenders = write_offenders(_project_files(), own_files={'output_files.py'})
+    assert not offenders, offenders
+
+
+def test_the_write_rule_catches_a_direct_write(tmp_path):
+    probe = tmp_path / 'probe.py'
+    probe.write_text("def save(path, text):\n    with open(path, 'w') as fh:\n        fh.write(text)\n")
+    assert write_offenders([probe]) == [f"{probe}:2 open(path, 'w')"]
+
+
+#: Paths a docstring names as an example of the user's own file, not one of the repository.
+EXAMPLE_PATHS = {'datasheets/measured_3.csv'}
+_CITED = re.compile(r'(?<![\w/.$<-])((?:[\w.-]+/)+[\w-]+\.(?:py|md|yaml|xml|csv|urdf|json|sh|txt)|[A-Z][A-Z_]+\.md)'
+                    r'(?![\w/])')
+
+
+def cited_file_offenders(paths, repo: Path, examples=frozenset()):
+    """Files named in docstrings and comments (``dir/name.ext`` or ``NAME.md``) that exist neither
+    from the repository root, the package, the citing file's folder nor config/."""
+    offenders = []
+    for path in paths:
+        source = path.read_text()
+        tree = ast.parse(source)
+        texts = [(getattr(n, 'lineno', 1), ast.get_docstring(n, clean=False) or '') for n in ast.walk(tree)
+                 if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))]
+        texts += [(tok.start[0], tok.string) for tok in tokenize.generate_tokens(io.StringIO(source).readline)
+                  if tok.type == tokenize.COMMENT]
+        for line, text in texts:
+            for ref in _CITED.findall(text):
+                bases = (repo, repo / 'vsa_cubebot_control', path.parent, repo / 'config')
+                if ref not in examples and not any((b / ref).exists() for b in bases):
+                    offenders.append(f'{path.relative_to(repo)}:{line} cites {ref}')
+    return offenders
+
+
+def test_docstrings_cite_files_that_exist():
+    root = PKG.parent
+    paths = list(_project_files()) + sorted((root / 'launch').glob('*.py'))
+    offenders = cited_file_offenders(paths, root, EXAMPLE_PATHS)
+    assert not offenders, offenders
+
+
+def test_the_citation_rule_catches_a_missing_file(tmp_path):
+    probe = tmp_path / 'probe.py'
+    probe.write_text('"""Presets: the topic contract in TOPICS.md and config/nowhere.yaml."""\n')
+    assert cited_file_offenders([probe], tmp_path) == ['probe.py:1 cites TOPICS.md',
+                                                       'probe.py:1 cites config/nowhere.yaml']

@@ -48,34 +48,26 @@ from ..metrics.step import step_response_metrics
 from ..metrics.stiffness_fit import fit_stiffness_matrix, offset_between
 from ..plotting import pyplot, save_figure
 from ..transport import messages
-
-PEN_TIP = '/vsa_cube_sim/pen_tip'
-CONTACT = '/vsa_cube_sim/in_contact'
-WRENCH = '/vsa_cube_sim/contact_wrench'
-PATH = '/circle/desired_path'
-TARGET_POSE = '/cartesian_stiffness_servo/target_pose'
-CURRENT_POSE = '/cartesian_stiffness_servo/current_pose'
-TARGET_STIFFNESS = '/cartesian_stiffness_servo/target_stiffness'
-FT = '/ft_sensor/wrench'
-JOINT_STATES = '/joint_states'
+from ..topics import (CONTACT_WRENCH, CURRENT_POSE, DESIRED_PATH, FT_WRENCH, IN_CONTACT, JOINT_STATES, PEN_TIP,
+                      TARGET_POSE, TARGET_STIFFNESS)
 
 #: Topic -> ROS type each analysis expects.
 EXPECTED_TYPES = {
-    PEN_TIP: 'geometry_msgs/msg/PointStamped', CONTACT: 'std_msgs/msg/Bool',
-    WRENCH: 'geometry_msgs/msg/WrenchStamped', PATH: 'nav_msgs/msg/Path',
+    PEN_TIP: 'geometry_msgs/msg/PointStamped', IN_CONTACT: 'std_msgs/msg/Bool',
+    CONTACT_WRENCH: 'geometry_msgs/msg/WrenchStamped', DESIRED_PATH: 'nav_msgs/msg/Path',
     TARGET_POSE: 'geometry_msgs/msg/PoseStamped', CURRENT_POSE: 'geometry_msgs/msg/PoseStamped',
-    TARGET_STIFFNESS: 'std_msgs/msg/Float64MultiArray', FT: 'geometry_msgs/msg/WrenchStamped',
+    TARGET_STIFFNESS: 'std_msgs/msg/Float64MultiArray', FT_WRENCH: 'geometry_msgs/msg/WrenchStamped',
     JOINT_STATES: 'sensor_msgs/msg/JointState',
 }
 NEEDS = {
-    'drawing': (PEN_TIP, PATH),
+    'drawing': (PEN_TIP, DESIRED_PATH),
     'steps': (TARGET_POSE, CURRENT_POSE),
-    'static_stiffness': (TARGET_POSE, FT),
+    'static_stiffness': (TARGET_POSE, FT_WRENCH),
     'joint_states': (JOINT_STATES,),
 }
 _STEP_MIN_M = 1e-4
 #: Latched plans / settings: a time window keeps those published before its start.
-_SETTINGS = (PATH, TARGET_STIFFNESS)
+_SETTINGS = (DESIRED_PATH, TARGET_STIFFNESS)
 
 
 @dataclass
@@ -220,7 +212,7 @@ def analyze_bag(path, *, plots_dir: Optional[os.PathLike] = None, start_s: Optio
         return bool(gone)
 
     def attempt(key: str, func) -> None:
-        if key == 'steps' and FT in data:
+        if key == 'steps' and FT_WRENCH in data:
             return  # a pedestal run: its steps are static holds
         if absent(key):
             return
@@ -321,41 +313,41 @@ def drawing_series(path) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pen-tip header stamps (T,) s, pen tips (T, 3) m, desired path points (M, 3) m) of a
     drawing bag: the series behind its ``drawing`` analysis, for plots."""
     reader = BagReader(path)
-    datas: Dict[str, List[bytes]] = {PEN_TIP: [], PATH: []}
+    datas: Dict[str, List[bytes]] = {PEN_TIP: [], DESIRED_PATH: []}
     for m in reader.messages(topics=list(datas)):
         datas[m.topic].append(m.data)
-    if not datas[PEN_TIP] or not datas[PATH]:
-        raise BagError(f'{path}: no drawing data (needs {PEN_TIP} and {PATH})')
+    if not datas[PEN_TIP] or not datas[DESIRED_PATH]:
+        raise BagError(f'{path}: no drawing data (needs {PEN_TIP} and {DESIRED_PATH})')
     tips = extract.stamped_floats(datas[PEN_TIP], 3)
     times = extract.header_stamps(datas[PEN_TIP]) * 1e-9
-    path_msg = messages.deserialize(EXPECTED_TYPES[PATH], datas[PATH][-1])
+    path_msg = messages.deserialize(EXPECTED_TYPES[DESIRED_PATH], datas[DESIRED_PATH][-1])
     points = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in path_msg.poses])
     return times, tips, points
 
 
 def _drawing(data: Dict[str, Series], plots: Optional[Path], name: str):
-    path_msg = _decode_last(data[PATH], EXPECTED_TYPES[PATH])
+    path_msg = _decode_last(data[DESIRED_PATH], EXPECTED_TYPES[DESIRED_PATH])
     points = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
                        for p in path_msg.poses], dtype=float)
     if points.shape[0] < 3:
-        raise BagError(f'{PATH} holds {points.shape[0]} poses; the circle needs at least 3')
+        raise BagError(f'{DESIRED_PATH} holds {points.shape[0]} poses; the circle needs at least 3')
     normal = plane_normal_from_path(points)
     tip_t = _times(data[PEN_TIP])
     tips = extract.stamped_floats(data[PEN_TIP].datas, 3)
     kwargs: Dict[str, Any] = {}
-    if CONTACT in data:
-        kwargs['contact_times'] = _seconds(data[CONTACT].log_ns)
-        kwargs['in_contact'] = extract.bools(data[CONTACT].datas)
+    if IN_CONTACT in data:
+        kwargs['contact_times'] = _seconds(data[IN_CONTACT].log_ns)
+        kwargs['in_contact'] = extract.bools(data[IN_CONTACT].datas)
     force_t = forces = None
-    if WRENCH in data:
-        force_t = _times(data[WRENCH])
-        forces = extract.stamped_floats(data[WRENCH].datas, 6)[:, :3]
+    if CONTACT_WRENCH in data:
+        force_t = _times(data[CONTACT_WRENCH])
+        forces = extract.stamped_floats(data[CONTACT_WRENCH].datas, 6)[:, :3]
         kwargs['force_times'] = force_t
         kwargs['contact_forces'] = forces
     metrics = drawing_metrics(tip_t, tips, points, normal, **kwargs)
     value = metrics.as_dict()
     value.update({'plane_normal': normal.tolist(), 'path_points': int(points.shape[0]),
-                  'uses': [t for t in (PEN_TIP, PATH, CONTACT, WRENCH) if t in data]})
+                  'uses': [t for t in (PEN_TIP, DESIRED_PATH, IN_CONTACT, CONTACT_WRENCH) if t in data]})
     figures = []
     if plots is not None:
         times, errors, running = error_over_time(tip_t, tips, points, normal)
@@ -419,8 +411,8 @@ def _steps(data: Dict[str, Series], plots: Optional[Path], name: str):
 # -- static stiffness ------------------------------------------------------------------------
 def _static_stiffness(data: Dict[str, Series], plots: Optional[Path], name: str):
     target_t, targets = _poses(data[TARGET_POSE])
-    ft_t = _log_seconds(data[FT])
-    wrenches = extract.stamped_floats(data[FT].datas, 6)
+    ft_t = _log_seconds(data[FT_WRENCH])
+    wrenches = extract.stamped_floats(data[FT_WRENCH].datas, 6)
     p0, q0 = targets[0, :3], targets[0, 3:]
     offsets, measured, nominals = [], [], []
     nominal = None

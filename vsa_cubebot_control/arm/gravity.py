@@ -131,7 +131,7 @@ def build_dynamic_model(chain: DHChain, links: LinkInertia, gravity: Sequence[fl
     """
     import pinocchio as pin  # deferred: only the dynamic model needs Pinocchio, not arm/'s kinematics users
 
-    from .pinocchio_model import TOOL_FRAME, build_model  # (imports Pinocchio)
+    from .pinocchio_model import TOOL_FRAME, build_model  # deferred with pinocchio above: it imports Pinocchio at load
 
     chain = as_chain(chain)
     if links.n != chain.n:

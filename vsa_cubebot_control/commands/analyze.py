@@ -1,10 +1,10 @@
 """``vsa-cubebot analyze FILE.mcap [--json] [--plots DIR]``: offline analysis of a bag."""
 
 import argparse
-
-from ._bag_options import add_window_arguments
 import json
 import sys
+
+from ._bag_options import add_window_arguments
 
 HELP = 'analyse a bag: drawing metrics, step responses, static stiffness, joint states'
 
@@ -46,23 +46,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-#: Topics the visualization summary reads (what RViz / Foxglove / `vsa-cubebot render` draw).
-VIZ_TOPICS = ('/robot_description', '/tf', '/tf_static', '/drawing_markers/scene', '/drawing_markers/live',
-              '/drawing_markers/tracking_error', '/servo_markers/markers')
-
-
 def _visualization(args: argparse.Namespace, result):
     """The bag's robot, TF and markers (viz/bag_scene.py), or None without any of those topics; the
     topics it covers leave the "skipped" list."""
+    from ..topics import DRAWING_LIVE, DRAWING_SCENE, ROBOT_DESCRIPTION, SERVO_MARKERS, TF, TF_STATIC, TRACKING_ERROR
     from ..viz.bag_scene import read_scene, visual_summary
-    present = [row['topic'] for row in result.topics if row['topic'] in VIZ_TOPICS]
+    # the topics the visualization summary reads (what RViz / Foxglove / `vsa-cubebot render` draw)
+    viz_topics = (ROBOT_DESCRIPTION, TF, TF_STATIC, DRAWING_SCENE, DRAWING_LIVE, TRACKING_ERROR, SERVO_MARKERS)
+    present = [row['topic'] for row in result.topics if row['topic'] in viz_topics]
     if not present:
         return None
     try:
         summary = visual_summary(read_scene(args.bag, args.start, args.end))
     except Exception as exc:  # noqa: BLE001 - a damaged viz topic must not hide the analysis
         summary = {'problem': f'{type(exc).__name__}: {exc}'}
-    result.skipped = [s for s in result.skipped if s['topic'] not in VIZ_TOPICS]
+    result.skipped = [s for s in result.skipped if s['topic'] not in viz_topics]
     summary['topics'] = present
     return summary
 

@@ -4,8 +4,8 @@
 :meth:`CircleDesign.plan` builds the plan record printed by ``vsa-cubebot plan --json`` (the one
 place where the per-point output is assembled: add per-point fields in
 :meth:`CircleDesign.point_record`). Module presets are computed in :func:`design_circle` from the
-VSA-Cube datasheet lookup (:mod:`vsa_cubebot_control.vsa`) and stored in the design. :func:`bound_summary` and :func:`conservative_effect`
-give the figures quoted in ``doc/stiffness_design.md``.
+VSA-Cube datasheet lookup (:mod:`vsa_cubebot_control.vsa`) and stored in the design. :func:`conservative_effect`
+gives the figures quoted in ``doc/stiffness_design.md``.
 """
 
 from dataclasses import dataclass, field, replace
@@ -186,17 +186,6 @@ def joint_presets(stiffness: np.ndarray, modules: VsaCubeConfig) -> tuple:
         preset[:, i] = result.preset
         clamped[:, i] = result.clamped
     return preset, clamped
-
-
-def bound_summary(design: CircleDesign) -> List[Dict[str, Any]]:
-    """Per joint: how many points sit at 'min' / 'max' / 'free' and the stiffness range (Nm/rad)."""
-    rows = []
-    for i, name in enumerate(design.joint_names):
-        col = design.pattern[:, i]
-        rows.append({'joint': name, 'min': int(np.sum(col == 'min')), 'max': int(np.sum(col == 'max')),
-                     'free': int(np.sum(col == 'free')), 'lowest': float(design.stiffness[:, i].min()),
-                     'highest': float(design.stiffness[:, i].max())})
-    return rows
 
 
 def pattern_text(design: CircleDesign) -> str:

@@ -38,34 +38,38 @@ from ..transport.dds_backend import ensure_cyclonedds_config, other_participants
 from ..transport.select import choose_backend
 from ..vsa.module_config import load_vsa_config
 from .paper_report import GRAPH_TRIALS, PAPER_PATTERN, Trial, TrialRecord, paper_claims, print_report, write_figures
+from ..topics import (CLOCK, CONTACT_WRENCH, DESIRED_PATH, DIAGNOSTICS, DRAWING_LIVE, DRAWING_SCENE,
+                      EQUILIBRIUM_TRAJECTORY, IN_CONTACT, JOINT_STATES, MODULE_COMMAND, MODULE_MEASUREMENTS,
+                      PEN_TIP, PRESET_TRAJECTORY, ROBOT_DESCRIPTION, STIFFNESS_TRAJECTORY, TF, TF_STATIC,
+                      TRACKING_ERROR)
 
 PARAMS_FILE = 'config/circle_drawing.yaml'  # the drawing graph's parameters
 MAX_REFERENCE_HEIGHT_MM = 50.0  # |reference height| accepted by --reference-height (waviness is 11.7 mm)
-RECORDED = ('/clock', '/circle/desired_path', '/circle/equilibrium_trajectory', '/circle/stiffness_trajectory',
-            '/circle/preset_trajectory', '/vsa_cubes/command', '/vsa_cube_sim/measurements', '/joint_states',
-            '/vsa_cube_sim/pen_tip', '/vsa_cube_sim/contact_wrench', '/vsa_cube_sim/in_contact', '/diagnostics')
+RECORDED = (CLOCK, DESIRED_PATH, EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY,
+            PRESET_TRAJECTORY, MODULE_COMMAND, MODULE_MEASUREMENTS, JOINT_STATES,
+            PEN_TIP, CONTACT_WRENCH, IN_CONTACT, DIAGNOSTICS)
 #: What RViz / Foxglove / `vsa-cubebot render` draw (state_publisher, drawing_markers; --no-viz leaves them out).
-VIZ_RECORDED = ('/robot_description', '/tf', '/tf_static', '/drawing_markers/scene', '/drawing_markers/live',
-                '/drawing_markers/tracking_error')
-VIZ_STREAMS = (('/tf', 'TFMessage', 'TF'), ('/drawing_markers/live', 'MarkerArray', 'STREAM'),
-               ('/drawing_markers/tracking_error', 'Vector3Stamped', 'STREAM'))
+VIZ_RECORDED = (ROBOT_DESCRIPTION, TF, TF_STATIC, DRAWING_SCENE, DRAWING_LIVE,
+                TRACKING_ERROR)
+VIZ_STREAMS = ((TF, 'TFMessage', 'TF'), (DRAWING_LIVE, 'MarkerArray', 'STREAM'),
+               (TRACKING_ERROR, 'Vector3Stamped', 'STREAM'))
 
 
 #: Topics published by the per-trial nodes (vsa_cube_sim, module_bridge): announced by the demo
 #: before they start, so the recorder is subscribed from their first message on.
-TRIAL_STREAMS = (('/vsa_cube_sim/pen_tip', 'PointStamped', 'STREAM'),
-                 ('/vsa_cube_sim/contact_wrench', 'WrenchStamped', 'STREAM'),
-                 ('/vsa_cube_sim/in_contact', 'Bool', 'STREAM'),
-                 ('/vsa_cube_sim/measurements', 'JointState', 'STREAM'),
-                 ('/joint_states', 'JointState', 'STREAM'),
-                 ('/vsa_cubes/command', 'JointTrajectory', 'COMMAND'),
-                 ('/clock', 'Clock', 'CLOCK'))
+TRIAL_STREAMS = ((PEN_TIP, 'PointStamped', 'STREAM'),
+                 (CONTACT_WRENCH, 'WrenchStamped', 'STREAM'),
+                 (IN_CONTACT, 'Bool', 'STREAM'),
+                 (MODULE_MEASUREMENTS, 'JointState', 'STREAM'),
+                 (JOINT_STATES, 'JointState', 'STREAM'),
+                 (MODULE_COMMAND, 'JointTrajectory', 'COMMAND'),
+                 (CLOCK, 'Clock', 'CLOCK'))
 #: Topics whose first field is a sim-time stamp (std_msgs/Header or builtin_interfaces/Time).
 #: (/diagnostics is not among them: the planning nodes stamp it with wall time.)
-SIM_STAMPED = frozenset({'/vsa_cube_sim/pen_tip', '/vsa_cube_sim/contact_wrench', '/vsa_cube_sim/measurements',
-                         '/joint_states', '/vsa_cubes/command', '/clock', '/drawing_markers/tracking_error'})
+SIM_STAMPED = frozenset({PEN_TIP, CONTACT_WRENCH, MODULE_MEASUREMENTS,
+                         JOINT_STATES, MODULE_COMMAND, CLOCK, TRACKING_ERROR})
 #: Topics whose first field is a sequence of stamped messages (TFMessage, MarkerArray): stamp of the first.
-SEQ_STAMPED = frozenset({'/tf', '/drawing_markers/live'})
+SEQ_STAMPED = frozenset({TF, DRAWING_LIVE})
 
 
 class _LapWriter:
@@ -107,13 +111,13 @@ class _LapWriter:
         if (topic in SIM_STAMPED or seq) and len(data) >= 12 + 4 * seq:
             sec, nsec = struct.unpack_from('<iI' if data[1] == 1 else '>iI', data, 8 if seq else 4)
             stamp = sec + nsec * 1e-9
-            if topic == '/vsa_cube_sim/pen_tip':  # published with in_contact, once per sim step
+            if topic == PEN_TIP:  # published with in_contact, once per sim step
                 self.latest_s = max(self.latest_s, stamp)
                 if self.first_s is None:
                     self.first_s = stamp
                     self.end_s = stamp + self.duration_s
             late = stamp >= self.end_s - 1e-9
-        elif topic == '/vsa_cube_sim/in_contact':
+        elif topic == IN_CONTACT:
             # one per sim step, like the pen tip, but it may arrive a few steps out of order with it
             late = self.latest_s >= self.end_s - 1e-9 and self._contacts >= self._tips
             self._contacts += not late
@@ -122,7 +126,7 @@ class _LapWriter:
         if late:
             self.dropped += 1
             return None
-        self._tips += topic == '/vsa_cube_sim/pen_tip'
+        self._tips += topic == PEN_TIP
         return self._w.write(channel, data, log_time_ns, *args, **kwargs)
 
 
@@ -376,16 +380,16 @@ class _TrialGraph:
                                      {'reference_height_mm': opts.reference_height_mm}, backend=opts.backend)]
         self.launcher.start(nodes=planners)
         transport = self.transport = create_transport('demo_recorder', backend=opts.backend)
-        transport.create_subscription(msgs.Clock, '/clock', lambda m: clock.__setitem__(
+        transport.create_subscription(msgs.Clock, CLOCK, lambda m: clock.__setitem__(
             'now', m.clock.sec + m.clock.nanosec * 1e-9), QoS.CLOCK_SUB)
 
         def on_tip(m):
             if clock['first_tip'] is None:
                 clock['first_tip'] = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                 clock['first_wall'] = time.monotonic()
-        transport.create_subscription(msgs.PointStamped, '/vsa_cube_sim/pen_tip', on_tip, QoS.STREAM)
+        transport.create_subscription(msgs.PointStamped, PEN_TIP, on_tip, QoS.STREAM)
         self.presets = {'count': 0}
-        transport.create_subscription(msgs.JointTrajectory, '/circle/preset_trajectory',
+        transport.create_subscription(msgs.JointTrajectory, PRESET_TRAJECTORY,
                                       lambda m: self.presets.__setitem__('count', self.presets['count'] + 1), QoS.PLAN)
         self.announced = {topic: transport.create_publisher(getattr(msgs, kind), topic, getattr(QoS, qos))
                           for topic, kind, qos in TRIAL_STREAMS + (VIZ_STREAMS if opts.viz else ())}  # never published on

@@ -16,8 +16,9 @@ import numpy as np
 
 from ..transport import QoS, Transport
 from ..transport.messages import DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time
+from ..topics import DIAGNOSTICS
 
-TOPIC = '/diagnostics'
+TOPIC = DIAGNOSTICS
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 

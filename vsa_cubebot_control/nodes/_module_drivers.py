@@ -15,9 +15,10 @@ import numpy as np
 from ..errors import ConfigError, VsaCubebotError
 from ..transport import QoS
 from ..transport.messages import Clock, JointState, JointTrajectory, JointTrajectoryPoint
+from ..topics import CLOCK, MODULE_COMMAND, MODULE_MEASUREMENTS
 
-COMMAND_TOPIC = '/vsa_cubes/command'
-MEASUREMENT_TOPIC = '/vsa_cube_sim/measurements'
+COMMAND_TOPIC = MODULE_COMMAND
+MEASUREMENT_TOPIC = MODULE_MEASUREMENTS
 
 
 class ModuleDriver(abc.ABC):
@@ -51,7 +52,7 @@ class SimModules(ModuleDriver):
             # Sim time stands still until the simulator has our first reference: repeat it on
             # every (idle) /clock until measurements arrive (messages before the simulator's
             # subscription matched are lost: command QoS is volatile).
-            transport.create_subscription(Clock, '/clock', bridge._on_clock, QoS.CLOCK_SUB)
+            transport.create_subscription(Clock, CLOCK, bridge._on_clock, QoS.CLOCK_SUB)
 
     def send(self, ref: np.ndarray) -> None:
         self.cmd.points[0].positions = ref.tolist()

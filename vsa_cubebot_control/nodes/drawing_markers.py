@@ -54,11 +54,13 @@ from ._joint_names import module_state_names, shaft_names, stiffness_names
 from ._markers import arrow, color, delete, line_strip, stiffness_ellipsoid, triangle_list
 from ._trajectory_msgs import FRAME_ID, name_order, parse_trajectory
 from .state_publisher import transform_msg
+from ..topics import (CONTACT_WRENCH, DESIRED_PATH, DRAWING_LIVE, DRAWING_SCENE, MODULE_MEASUREMENTS, PEN_TIP,
+                      STIFFNESS_TRAJECTORY, TF_STATIC, TRACKING_ERROR)
 
 PLANE_FRAME = 'drawing_plane'
-SCENE_TOPIC = '/drawing_markers/scene'
-LIVE_TOPIC = '/drawing_markers/live'
-ERROR_TOPIC = '/drawing_markers/tracking_error'
+SCENE_TOPIC = DRAWING_SCENE
+LIVE_TOPIC = DRAWING_LIVE
+ERROR_TOPIC = TRACKING_ERROR
 DESIRED = color(0.1, 0.1, 0.1, 1.0)
 SURFACE = color(0.85, 0.80, 0.65, 0.85)
 PLANNED = color(1.0, 0.55, 0.0, 0.45)
@@ -118,14 +120,14 @@ class DrawingMarkers:
         self.scene_pub = t.create_publisher(MarkerArray, SCENE_TOPIC, QoS.PLAN)
         self.live_pub = t.create_publisher(MarkerArray, LIVE_TOPIC, QoS.STREAM)
         self.error_pub = t.create_publisher(Vector3Stamped, ERROR_TOPIC, QoS.STREAM)
-        self.static_pub = t.create_publisher(TFMessage, '/tf_static', QoS.PLAN)
-        t.create_subscription(Path, '/circle/desired_path', self._on_path, QoS.PLAN)
-        t.create_subscription(JointTrajectory, '/circle/stiffness_trajectory', self._on_stiffness, QoS.PLAN)
+        self.static_pub = t.create_publisher(TFMessage, TF_STATIC, QoS.PLAN)
+        t.create_subscription(Path, DESIRED_PATH, self._on_path, QoS.PLAN)
+        t.create_subscription(JointTrajectory, STIFFNESS_TRAJECTORY, self._on_stiffness, QoS.PLAN)
         # 200 Hz streams: kept as bytes and read straight from the CDR (the wrench and the
         # measurements only at the live rate), a full decode of each costs ~10x more
-        t.create_serialized_subscription(PointStamped, '/vsa_cube_sim/pen_tip', self._on_tip, QoS.TF)  # 100 deep
-        t.create_serialized_subscription(WrenchStamped, '/vsa_cube_sim/contact_wrench', self._on_wrench, QoS.STREAM)
-        t.create_serialized_subscription(JointState, '/vsa_cube_sim/measurements', self._on_measurements, QoS.STREAM)
+        t.create_serialized_subscription(PointStamped, PEN_TIP, self._on_tip, QoS.TF)  # 100 deep
+        t.create_serialized_subscription(WrenchStamped, CONTACT_WRENCH, self._on_wrench, QoS.STREAM)
+        t.create_serialized_subscription(JointState, MODULE_MEASUREMENTS, self._on_measurements, QoS.STREAM)
 
     # ---- plan (latched scene)
     def _on_path(self, msg: Path) -> None:

@@ -28,9 +28,10 @@ from ..vsa.module_config import load_vsa_config
 from ._diagnostics import OK, WARN, Diagnostics
 from ._joint_names import preset_names, shaft_names, stiffness_names
 from ._trajectory_msgs import parse_trajectory, trajectory_msg
+from ..topics import PRESET_TRAJECTORY, STIFFNESS_TRAJECTORY
 
-INPUT_TOPIC = '/circle/stiffness_trajectory'
-OUTPUT_TOPIC = '/circle/preset_trajectory'
+INPUT_TOPIC = STIFFNESS_TRAJECTORY
+OUTPUT_TOPIC = PRESET_TRAJECTORY
 
 #: The node's parameters (declared from here; config/circle_drawing.yaml agrees, tested).
 PARAMETERS = (Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),)

@@ -29,8 +29,9 @@ from ..transport import QoS, Transport, run_node
 from ..transport.messages import Float64MultiArray, Header, MarkerArray, PoseStamped, WrenchStamped
 from ..rotations import matrix_from_wxyz
 from ._markers import arrow, color, delete, stiffness_ellipsoid
+from ..topics import SERVO_MARKERS
 
-TOPIC = '/servo_markers/markers'
+TOPIC = SERVO_MARKERS
 AXES = (color(0.9, 0.1, 0.1), color(0.1, 0.8, 0.1), color(0.1, 0.2, 0.9))
 STIFFNESS = color(1.0, 0.55, 0.0, 0.4)
 WRENCH = color(0.85, 0.0, 0.6, 1.0)

@@ -37,6 +37,7 @@ from ..transport.messages import (Header, JointState, Quaternion, String, TFMess
 from ..rotations import quaternion_xyzw
 from ..viz.robot_tree import RobotTree
 from ._diagnostics import OK, Diagnostics
+from ..topics import JOINT_STATES, ROBOT_DESCRIPTION, TF, TF_STATIC
 
 NODE_NAME = 'state_publisher'
 
@@ -82,9 +83,9 @@ class StatePublisher:
         self.diag = Diagnostics(t, f'{t.node_name}: tf')
         self.diag.set(OK, f'{self.tree.name}: waiting for /joint_states')
         t.add_on_set_parameters_callback(self._on_set)
-        self.description_pub = t.create_publisher(String, '/robot_description', QoS.PLAN)
-        self.static_pub = t.create_publisher(TFMessage, '/tf_static', QoS.PLAN)
-        self.tf_pub = t.create_publisher(TFMessage, '/tf', QoS.TF)
+        self.description_pub = t.create_publisher(String, ROBOT_DESCRIPTION, QoS.PLAN)
+        self.static_pub = t.create_publisher(TFMessage, TF_STATIC, QoS.PLAN)
+        self.tf_pub = t.create_publisher(TFMessage, TF, QoS.TF)
         self.description_pub.publish(String(data=urdf))
         stamp = t.now_msg()
         self.static_pub.publish(TFMessage(transforms=[
@@ -92,7 +93,7 @@ class StatePublisher:
             for j, T in self.tree.fixed_transforms()]))
         # keep up to 100 joint states queued (reliable, volatile: matches any STREAM publisher): at the
         # lockstep demo's pace a 10-deep reader history overflowed now and then and lost a /tf sample
-        t.create_serialized_subscription(JointState, '/joint_states', self._on_joint_state, QoS.TF)
+        t.create_serialized_subscription(JointState, JOINT_STATES, self._on_joint_state, QoS.TF)
 
     def _on_set(self, changes):
         if 'publish_frequency' in changes:

@@ -36,9 +36,10 @@ from ..transport.parameter_table import Param, declare_table
 from ._diagnostics import OK, Diagnostics
 from ._joint_names import stiffness_names
 from ._trajectory_msgs import parse_trajectory, trajectory_msg
+from ..topics import EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY
 
-INPUT_TOPIC = '/circle/equilibrium_trajectory'
-OUTPUT_TOPIC = '/circle/stiffness_trajectory'
+INPUT_TOPIC = EQUILIBRIUM_TRAJECTORY
+OUTPUT_TOPIC = STIFFNESS_TRAJECTORY
 #: Values of the ``objective`` parameter: seed 000's eq. (20) (default) or the drawing error.
 OBJECTIVES = ('sec_beta', 'drawing_error')
 

@@ -58,6 +58,7 @@ from ._diagnostics import OK, WARN, single_status_array
 from ._effort_commands import command_source_stamp_ns
 from ._realtime import freeze_startup_objects
 from ._stamps import time_msg
+from ..topics import DIAGNOSTICS, FT_WRENCH, JOINT_STATES
 
 NODE_NAME = 'torque_arm_sim'
 LATENCY_CAPACITY = 200_000
@@ -177,9 +178,9 @@ class TorqueArmSimNode:
         self._answered_ns = 0
         self._msg = JointState(name=list(self.joints), position=[0.0] * n, velocity=[0.0] * n, effort=[0.0] * n)
 
-        self.state_pub = transport.create_publisher(JointState, '/joint_states', QoS.STREAM)
-        self.ft_pub = transport.create_publisher(WrenchStamped, '/ft_sensor/wrench', QoS.STREAM)
-        self.diag_pub = transport.create_publisher(DiagnosticArray, '/diagnostics', QoS.STREAM)
+        self.state_pub = transport.create_publisher(JointState, JOINT_STATES, QoS.STREAM)
+        self.ft_pub = transport.create_publisher(WrenchStamped, FT_WRENCH, QoS.STREAM)
+        self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.COMMAND)
         transport.create_timer(self.dt, self._on_timer)
         self._diagnostics_due = False

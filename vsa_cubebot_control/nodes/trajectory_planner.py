@@ -30,9 +30,10 @@ from ..transport.messages import JointTrajectory, Path
 from ..transport.parameter_table import Param, declare_table
 from ._diagnostics import ERROR, OK, Diagnostics
 from ._trajectory_msgs import path_msg, trajectory_msg
+from ..topics import DESIRED_PATH, EQUILIBRIUM_TRAJECTORY
 
-EQUILIBRIUM_TOPIC = '/circle/equilibrium_trajectory'
-PATH_TOPIC = '/circle/desired_path'
+EQUILIBRIUM_TOPIC = EQUILIBRIUM_TRAJECTORY
+PATH_TOPIC = DESIRED_PATH
 CIRCLE_KEYS = ('centre_mm', 'radius_mm', 'plane_normal', 'points', 'period_s', 'elbow')
 
 #: Parameters with fixed defaults (declared from here); the ``circle.*`` ones take their defaults

@@ -44,8 +44,9 @@ from ._diagnostics import OK, WARN, Diagnostics
 from ._joint_names import module_state_names, preset_names, shaft_names
 from ._stamps import time_msg
 from ._trajectory_msgs import FRAME_ID, name_order
+from ..topics import CLOCK, CONTACT_WRENCH, IN_CONTACT, MODULE_COMMAND, MODULE_MEASUREMENTS, PEN_TIP
 
-COMMAND_TOPIC = '/vsa_cubes/command'
+COMMAND_TOPIC = MODULE_COMMAND
 
 
 def build_simulator(t: Transport):
@@ -99,11 +100,11 @@ class VsaCubeSim:
         self.step_wall = 0.0
         self.unconverged = 0
         self.last_step_wall = time.monotonic()
-        self.meas_pub = t.create_publisher(JointState, '/vsa_cube_sim/measurements', QoS.STREAM)
-        self.tip_pub = t.create_publisher(PointStamped, '/vsa_cube_sim/pen_tip', QoS.STREAM)
-        self.wrench_pub = t.create_publisher(WrenchStamped, '/vsa_cube_sim/contact_wrench', QoS.STREAM)
-        self.contact_pub = t.create_publisher(Bool, '/vsa_cube_sim/in_contact', QoS.STREAM)
-        self.clock_pub = t.create_publisher(Clock, '/clock', QoS.CLOCK) if self.publish_clock else None
+        self.meas_pub = t.create_publisher(JointState, MODULE_MEASUREMENTS, QoS.STREAM)
+        self.tip_pub = t.create_publisher(PointStamped, PEN_TIP, QoS.STREAM)
+        self.wrench_pub = t.create_publisher(WrenchStamped, CONTACT_WRENCH, QoS.STREAM)
+        self.contact_pub = t.create_publisher(Bool, IN_CONTACT, QoS.STREAM)
+        self.clock_pub = t.create_publisher(Clock, CLOCK, QoS.CLOCK) if self.publish_clock else None
         self.diag = Diagnostics(t, f'{t.node_name}: simulation')
         self.diag.set(OK, 'waiting for the first command')
         self._js = JointState(name=[], position=[], velocity=[], effort=[])

@@ -51,12 +51,6 @@ class FrictionModel:
         """No friction at all."""
         return cls.create(n)
 
-    @property
-    def is_zero(self) -> bool:
-        """True if the model produces no torque."""
-        return (not np.any(self.viscous) and not np.any(self.coulomb)
-                and (self.stiction is None or not np.any(self.stiction)))
-
     def compensation(self, qdot: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
         """tau_f = b qdot + c tanh(qdot / v_s) (Nm): what the servo adds to cancel friction."""
         if out is None:
@@ -93,7 +87,3 @@ class SigmoidFriction:
         """d tau_f / d qdot (Nm s/rad)."""
         e = np.exp(-self.phi2 * (qdot + self.phi3))
         return self.phi1 * self.phi2 * e / (1.0 + e) ** 2
-
-    @property
-    def is_zero(self) -> bool:
-        return not np.any(self.phi1)

@@ -481,8 +481,7 @@ class DdsTransport(Transport):
     """A ROS node on Cyclone DDS. Create through :func:`~vsa_cubebot_control.transport.create_transport`.
 
     Extra API for tools: :meth:`get_topic_names_and_types` reads DCPSPublication (topics with at
-    least one writer, sorted); :attr:`participant_gid` is the 16-byte GID announced on
-    ``ros_discovery_info``.
+    least one writer, sorted).
     """
 
     backend = 'dds'
@@ -592,10 +591,6 @@ class DdsTransport(Transport):
     def resolve_topic_name(self, topic: str) -> str:
         expanded = expand_topic_name(topic, self.node_name, self.namespace)
         return remap(expanded, self.remappings, self.node_name, self.namespace)
-
-    @property
-    def participant_gid(self) -> bytes:
-        return self._participant.gid
 
     @property
     def domain_id(self) -> int:

@@ -68,7 +68,7 @@ KEEP_LAST, KEEP_ALL = 'keep_last', 'keep_all'
 class QoS:
     """The QoS policies ROS 2 users set: reliability, durability, history and depth.
 
-    Presets (the topic contract, /work TOPICS.md): ``QoS.PLAN`` (reliable, transient-local,
+    Presets (the topic contract: topics.py, msg_docs/README.md): ``QoS.PLAN`` (reliable, transient-local,
     keep-last 1: late joiners get the last plan), ``QoS.STREAM`` (reliable, volatile, keep-last
     10 = ROS default), ``QoS.COMMAND`` (reliable, volatile, keep-last 1), ``QoS.SENSOR_DATA``
     (best effort, volatile, keep-last 5 = rclpy qos_profile_sensor_data), ``QoS.CLOCK``

@@ -23,10 +23,11 @@ from ..errors import BagError, InputError
 from ..transport.messages import Marker, MarkerArray, String, TFMessage, deserialize
 from ..rotations import matrix_from_wxyz
 from .robot_tree import RobotTree
+from ..topics import DRAWING_LIVE, DRAWING_SCENE, PEN_TIP, ROBOT_DESCRIPTION, SERVO_MARKERS, TF, TF_STATIC
 
-MARKER_TOPICS = ('/drawing_markers/scene', '/drawing_markers/live', '/servo_markers/markers')
-PEN_TIP_TOPIC = '/vsa_cube_sim/pen_tip'
-TOPICS = ('/robot_description', '/tf_static', '/tf', PEN_TIP_TOPIC) + MARKER_TOPICS
+MARKER_TOPICS = (DRAWING_SCENE, DRAWING_LIVE, SERVO_MARKERS)
+PEN_TIP_TOPIC = PEN_TIP
+TOPICS = (ROBOT_DESCRIPTION, TF_STATIC, TF, PEN_TIP_TOPIC) + MARKER_TOPICS
 
 
 def _pose(t) -> np.ndarray:
@@ -138,14 +139,14 @@ def read_scene(bag: Union[str, Path], start_s: Optional[float] = None, end_s: Op
     datas: Dict[str, List[bytes]] = {t: [] for t in TOPICS}
     for m in reader.messages(topics=list(TOPICS)):
         datas[m.topic].append(m.data)
-    urdf = deserialize(String, datas['/robot_description'][-1]).data if datas['/robot_description'] else None
+    urdf = deserialize(String, datas[ROBOT_DESCRIPTION][-1]).data if datas[ROBOT_DESCRIPTION] else None
     tree = RobotTree.from_urdf(urdf) if urdf else None
     static: Dict[str, Tuple[str, np.ndarray]] = {}
-    for d in datas['/tf_static']:
+    for d in datas[TF_STATIC]:
         for tr in deserialize(TFMessage, d).transforms:
             static[tr.child_frame_id] = (tr.header.frame_id, _pose(tr.transform))
     series: Dict[str, Tuple[str, List[int], List[np.ndarray]]] = {}
-    for d in datas['/tf']:
+    for d in datas[TF]:
         for tr in deserialize(TFMessage, d).transforms:
             entry = series.setdefault(tr.child_frame_id, (tr.header.frame_id, [], []))
             entry[1].append(_ns(tr.header.stamp))
@@ -158,10 +159,10 @@ def read_scene(bag: Union[str, Path], start_s: Optional[float] = None, end_s: Op
     tip_t = extract.header_stamps(datas[PEN_TIP_TOPIC])
     tips = extract.stamped_floats(datas[PEN_TIP_TOPIC], 3)
     scene: List[Marker] = []
-    for d in datas['/drawing_markers/scene'][-1:]:
+    for d in datas[DRAWING_SCENE][-1:]:
         scene = list(deserialize(MarkerArray, d).markers)
     live: List[Tuple[int, Marker]] = []
-    for topic in ('/drawing_markers/live', '/servo_markers/markers'):
+    for topic in (DRAWING_LIVE, SERVO_MARKERS):
         for d in datas[topic]:
             for mk in deserialize(MarkerArray, d).markers:
                 live.append((_ns(mk.header.stamp), mk))

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import pinocchio as pin
@@ -140,12 +140,6 @@ class RobotTree:
             else:
                 q[idx] = value
         return q
-
-    def link_poses(self, positions: Mapping[str, float]) -> Dict[str, np.ndarray]:
-        """Pose (4x4) of every link in the root link's frame for joint ``positions`` (missing: 0)."""
-        pin = self._pin
-        pin.framesForwardKinematics(self.model, self.data, self._configuration(positions))
-        return {name: self.data.oMf[fid].homogeneous.copy() for name, fid in self._frame.items()}
 
     def joint_transforms(self, positions: Mapping[str, float],
                          joints: Optional[Sequence[UrdfJoint]] = None) -> List[Tuple[UrdfJoint, np.ndarray]]:

@@ -94,13 +94,6 @@ class MonotoneCubic:
         y = self._c0[j] + s * (self._c1[j] + s * (self._c2[j] + s * self._c3[j]))
         return np.where(x == self.x[-1], self.y[-1], y)  # exact at the last node too
 
-    def derivative(self, x: ArrayLike) -> np.ndarray:
-        """dy/dx of the interpolant."""
-        x = np.asarray(x, dtype=float)
-        j = np.clip(np.searchsorted(self.x, x, side='right') - 1, 0, self._last)
-        s = x - self.x[j]
-        return self._c1[j] + s * (2.0 * self._c2[j] + 3.0 * s * self._c3[j])
-
     def inverse(self, y: ArrayLike, tol: float = 1e-13) -> np.ndarray:
         """x such that ``self(x) == y`` (inverting the same cubic on the segment holding ``y``)."""
         y = np.asarray(y, dtype=float)
