@@ -14,21 +14,23 @@ FORBIDDEN_IN_CORES = ('rclpy', 'cyclonedds', 'vsa_cubebot_control.transport', 'v
                       'vsa_cubebot_control.bags', 'vsa_cubebot_control.commands', 'mcap', 'serial')
 
 
-def _import_targets(path: Path):
-    """(module, imported names) of every import in ``path``; relative imports resolved."""
+def _import_targets(path: Path, pkg: Path = PKG, lines: bool = False):
+    """(module, imported names) of every import in ``path`` (a file below ``pkg``'s parent);
+    relative imports resolved. With ``lines``: (line, module, names)."""
     tree = ast.parse(path.read_text(), str(path))
-    package = '.'.join(path.relative_to(PKG.parent).with_suffix('').parts[:-1])
+    package = '.'.join(path.relative_to(pkg.parent).with_suffix('').parts[:-1])
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
-                yield alias.name, []
+                yield (node.lineno, alias.name, []) if lines else (alias.name, [])
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split('.')[:len(package.split('.')) - node.level + 1]
                 module = '.'.join(base + ([node.module] if node.module else []))
             else:
                 module = node.module or ''
-            yield module, [alias.name for alias in node.names]
+            names = [alias.name for alias in node.names]
+            yield (node.lineno, module, names) if lines else (module, names)
 
 
 def _imports(path: Path):
@@ -346,25 +348,13 @@ def room_offenders(pkg: Path, table=MAY_IMPORT):
         allowed = table[room]
         if allowed is None:
             continue
-        tree = ast.parse(path.read_text(), str(path))
-        package = '.'.join((pkg.name,) + rel.with_suffix('').parts[:-1])
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split('.')[:len(package.split('.')) - node.level + 1]
-                    module = '.'.join(base + ([node.module] if node.module else []))
-                else:
-                    module = node.module or ''
-                names = [f'{module}.{a.name}' for a in node.names]
-            for name in names:
+        for line, module, names in _import_targets(path, pkg, lines=True):
+            for name in ([f'{module}.{n}' for n in names] if names else [module]):
                 if name.split('.')[0] != pkg.name:
                     continue
                 target = _module_room(name)
                 if target != room and target not in allowed:
-                    offenders.append(f'{rel}:{node.lineno} imports {name} ({room} may import {sorted(allowed)})')
+                    offenders.append(f'{rel}:{line} imports {name} ({room} may import {sorted(allowed)})')
     return offenders
 
 
