@@ -77,6 +77,12 @@ def _same(a, b):
         fc.encode_float64_multi_array(a) == fc.encode_float64_multi_array(b)
 
 
+def _bytes_equal_cyclonedds_and_rosbags(ours, msg, rosbags_msg, ros_type):
+    """Our encoding ``ours`` of ``msg`` is byte for byte cyclonedds' and rosbags' (an independent CDR)."""
+    assert ours == msg.serialize()
+    assert ours == bytes(TS.serialize_cdr(rosbags_msg, ros_type))
+
+
 #: hypothesis settings of the byte-equality properties (each case is cheap; no deadline on a loaded machine)
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -85,8 +91,7 @@ FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCh
 @given(msg=JOINT_STATES)
 def test_joint_state_bytes_equal_cyclonedds_and_rosbags(msg):
     ours = fc.encode_joint_state(msg)
-    assert ours == msg.serialize()
-    assert ours == bytes(TS.serialize_cdr(_rosbags_joint_state(msg), 'sensor_msgs/msg/JointState'))
+    _bytes_equal_cyclonedds_and_rosbags(ours, msg, _rosbags_joint_state(msg), 'sensor_msgs/msg/JointState')
     assert fc.encode_joint_state(msg) == ours            # second time through the name cache
 
 
@@ -110,8 +115,7 @@ def test_joint_state_decodes_as_cyclonedds(msg):
 @given(msg=ARRAYS)
 def test_float64_multi_array_bytes_and_decode(msg):
     ours = fc.encode_float64_multi_array(msg)
-    assert ours == msg.serialize()
-    assert ours == bytes(TS.serialize_cdr(_rosbags_array(msg), 'std_msgs/msg/Float64MultiArray'))
+    _bytes_equal_cyclonedds_and_rosbags(ours, msg, _rosbags_array(msg), 'std_msgs/msg/Float64MultiArray')
     back = fc.decode_float64_multi_array(ours)
     theirs = m.Float64MultiArray.deserialize(ours)
     assert back.layout == theirs.layout and type(back.data) is list
