@@ -18,7 +18,6 @@ from ..transport import QoS, Transport
 from ..transport.messages import DiagnosticArray, DiagnosticStatus, Header, KeyValue, Time
 from ..topics import DIAGNOSTICS
 
-TOPIC = DIAGNOSTICS
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 
@@ -56,7 +55,7 @@ class Diagnostics:
         self.t = transport
         self.name = name or f'{transport.node_name}: status'
         self.hardware_id = hardware_id
-        self.pub = transport.create_publisher(DiagnosticArray, TOPIC, QoS.STREAM)
+        self.pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         self.status: DiagnosticStatus = diagnostic_status(OK, self.name, 'starting', hardware_id)
         self.extra: List[DiagnosticStatus] = []
         self.rejected = 0

@@ -17,8 +17,6 @@ from ..transport import QoS
 from ..transport.messages import Clock, JointState, JointTrajectory, JointTrajectoryPoint
 from ..topics import CLOCK, MODULE_COMMAND, MODULE_MEASUREMENTS
 
-COMMAND_TOPIC = MODULE_COMMAND
-MEASUREMENT_TOPIC = MODULE_MEASUREMENTS
 
 
 class ModuleDriver(abc.ABC):
@@ -44,10 +42,10 @@ class SimModules(ModuleDriver):
     def __init__(self, bridge: Any, use_sim_time: bool) -> None:
         transport = bridge.t
         self.transport = transport
-        self.pub = transport.create_publisher(JointTrajectory, COMMAND_TOPIC, QoS.COMMAND)
+        self.pub = transport.create_publisher(JointTrajectory, MODULE_COMMAND, QoS.COMMAND)
         self.cmd = JointTrajectory(joint_names=list(bridge.plan_names),
                                    points=[JointTrajectoryPoint(positions=[0.0] * (2 * bridge.n))])
-        transport.create_subscription(JointState, MEASUREMENT_TOPIC, bridge._on_measurement, QoS.STREAM)
+        transport.create_subscription(JointState, MODULE_MEASUREMENTS, bridge._on_measurement, QoS.STREAM)
         if use_sim_time:
             # Sim time stands still until the simulator has our first reference: repeat it on
             # every (idle) /clock until measurements arrive (messages before the simulator's

@@ -58,9 +58,6 @@ from ..topics import (CONTACT_WRENCH, DESIRED_PATH, DRAWING_LIVE, DRAWING_SCENE,
                       STIFFNESS_TRAJECTORY, TF_STATIC, TRACKING_ERROR)
 
 PLANE_FRAME = 'drawing_plane'
-SCENE_TOPIC = DRAWING_SCENE
-LIVE_TOPIC = DRAWING_LIVE
-ERROR_TOPIC = TRACKING_ERROR
 DESIRED = color(0.1, 0.1, 0.1, 1.0)
 SURFACE = color(0.85, 0.80, 0.65, 0.85)
 PLANNED = color(1.0, 0.55, 0.0, 0.45)
@@ -117,9 +114,9 @@ class DrawingMarkers:
         self._fallback = None
         self.diag = Diagnostics(t, f'{t.node_name}: markers')
         self.diag.set(OK, 'waiting for the plan')
-        self.scene_pub = t.create_publisher(MarkerArray, SCENE_TOPIC, QoS.PLAN)
-        self.live_pub = t.create_publisher(MarkerArray, LIVE_TOPIC, QoS.STREAM)
-        self.error_pub = t.create_publisher(Vector3Stamped, ERROR_TOPIC, QoS.STREAM)
+        self.scene_pub = t.create_publisher(MarkerArray, DRAWING_SCENE, QoS.PLAN)
+        self.live_pub = t.create_publisher(MarkerArray, DRAWING_LIVE, QoS.STREAM)
+        self.error_pub = t.create_publisher(Vector3Stamped, TRACKING_ERROR, QoS.STREAM)
         self.static_pub = t.create_publisher(TFMessage, TF_STATIC, QoS.PLAN)
         t.create_subscription(Path, DESIRED_PATH, self._on_path, QoS.PLAN)
         t.create_subscription(JointTrajectory, STIFFNESS_TRAJECTORY, self._on_stiffness, QoS.PLAN)

@@ -30,8 +30,6 @@ from ._joint_names import preset_names, shaft_names, stiffness_names
 from ._trajectory_msgs import parse_trajectory, trajectory_msg
 from ..topics import PRESET_TRAJECTORY, STIFFNESS_TRAJECTORY
 
-INPUT_TOPIC = STIFFNESS_TRAJECTORY
-OUTPUT_TOPIC = PRESET_TRAJECTORY
 
 #: The node's parameters (declared from here; config/circle_drawing.yaml agrees, tested).
 PARAMETERS = (Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),)
@@ -45,11 +43,11 @@ class PresetLookupNode:
         self.n = len(self.modules)
         self.in_names = shaft_names(self.n) + stiffness_names(self.n)
         self.out_names = shaft_names(self.n) + preset_names(self.n)
-        self.pub = transport.create_publisher(JointTrajectory, OUTPUT_TOPIC, QoS.PLAN)
+        self.pub = transport.create_publisher(JointTrajectory, PRESET_TRAJECTORY, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: presets')
         self.diag.set(OK, 'waiting for a stiffness trajectory')
         self.outputs = 0
-        transport.create_subscription(JointTrajectory, INPUT_TOPIC, self._on_trajectory, QoS.PLAN)
+        transport.create_subscription(JointTrajectory, STIFFNESS_TRAJECTORY, self._on_trajectory, QoS.PLAN)
 
     def _on_trajectory(self, msg: JointTrajectory) -> None:
         try:

@@ -31,7 +31,6 @@ from ..rotations import matrix_from_wxyz
 from ._markers import arrow, color, delete, stiffness_ellipsoid
 from ..topics import SERVO_MARKERS
 
-TOPIC = SERVO_MARKERS
 AXES = (color(0.9, 0.1, 0.1), color(0.1, 0.8, 0.1), color(0.1, 0.2, 0.9))
 STIFFNESS = color(1.0, 0.55, 0.0, 0.4)
 WRENCH = color(0.85, 0.0, 0.6, 1.0)
@@ -65,7 +64,7 @@ class ServoMarkers:
         self.frame = servo_params.get('reference_frame', 'base_link') or 'base_link'
         self.current = None
         self.last_ns: Optional[int] = None
-        self.pub = t.create_publisher(MarkerArray, TOPIC, QoS.STREAM)
+        self.pub = t.create_publisher(MarkerArray, SERVO_MARKERS, QoS.STREAM)
         base = f'/{servo}'
         t.create_subscription(PoseStamped, f'{base}/target_pose', self._on_target, QoS.COMMAND)
         t.create_subscription(Float64MultiArray, f'{base}/target_stiffness', self._on_stiffness, QoS.COMMAND)

@@ -38,8 +38,6 @@ from ._joint_names import stiffness_names
 from ._trajectory_msgs import parse_trajectory, trajectory_msg
 from ..topics import EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY
 
-INPUT_TOPIC = EQUILIBRIUM_TRAJECTORY
-OUTPUT_TOPIC = STIFFNESS_TRAJECTORY
 #: Values of the ``objective`` parameter: seed 000's eq. (20) (default) or the drawing error.
 OBJECTIVES = ('sec_beta', 'drawing_error')
 
@@ -80,13 +78,13 @@ class StiffnessOptimizer:
         self.sigma_min = transport.declare_parameter('sigma_min_n_per_m', float(cfg.sigma_min))
         self.objective = check_objective(table['objective'])
         self.model = load_drawing_model(table['world_config'] or None, table['vsa_config'] or None)
-        self.pub = transport.create_publisher(JointTrajectory, OUTPUT_TOPIC, QoS.PLAN)
+        self.pub = transport.create_publisher(JointTrajectory, STIFFNESS_TRAJECTORY, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: stiffness')
         self.diag.set(OK, 'waiting for an equilibrium trajectory')
         self.last_input = None
         self.outputs = 0
         transport.add_on_set_parameters_callback(self._on_set)
-        transport.create_subscription(JointTrajectory, INPUT_TOPIC, self._on_trajectory, QoS.PLAN)
+        transport.create_subscription(JointTrajectory, EQUILIBRIUM_TRAJECTORY, self._on_trajectory, QoS.PLAN)
 
     def _optimise(self, t: np.ndarray, q: np.ndarray, normal, ratio: float, sigma_min: float,
                   objective: Optional[str] = None):

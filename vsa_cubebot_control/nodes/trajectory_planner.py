@@ -32,8 +32,6 @@ from ._diagnostics import ERROR, OK, Diagnostics
 from ._trajectory_msgs import path_msg, trajectory_msg
 from ..topics import DESIRED_PATH, EQUILIBRIUM_TRAJECTORY
 
-EQUILIBRIUM_TOPIC = EQUILIBRIUM_TRAJECTORY
-PATH_TOPIC = DESIRED_PATH
 CIRCLE_KEYS = ('centre_mm', 'radius_mm', 'plane_normal', 'points', 'period_s', 'elbow')
 
 #: Parameters with fixed defaults (declared from here); the ``circle.*`` ones take their defaults
@@ -57,8 +55,8 @@ class TrajectoryPlanner:
         self.circle: Dict[str, Any] = {}
         for key in CIRCLE_KEYS:
             self.circle[key] = transport.declare_parameter(f'circle.{key}', defaults[key])
-        self.traj_pub = transport.create_publisher(JointTrajectory, EQUILIBRIUM_TOPIC, QoS.PLAN)
-        self.path_pub = transport.create_publisher(Path, PATH_TOPIC, QoS.PLAN)
+        self.traj_pub = transport.create_publisher(JointTrajectory, EQUILIBRIUM_TRAJECTORY, QoS.PLAN)
+        self.path_pub = transport.create_publisher(Path, DESIRED_PATH, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: plan')
         self.plans_published = 0
         transport.add_on_set_parameters_callback(self._on_set)

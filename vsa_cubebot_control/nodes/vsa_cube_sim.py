@@ -46,7 +46,6 @@ from ._stamps import time_msg
 from ._trajectory_msgs import FRAME_ID, name_order
 from ..topics import CLOCK, CONTACT_WRENCH, IN_CONTACT, MODULE_COMMAND, MODULE_MEASUREMENTS, PEN_TIP
 
-COMMAND_TOPIC = MODULE_COMMAND
 
 
 def build_simulator(t: Transport):
@@ -108,7 +107,7 @@ class VsaCubeSim:
         self.diag = Diagnostics(t, f'{t.node_name}: simulation')
         self.diag.set(OK, 'waiting for the first command')
         self._js = JointState(name=[], position=[], velocity=[], effort=[])
-        t.create_subscription(JointTrajectory, COMMAND_TOPIC, self._on_command, QoS.COMMAND)
+        t.create_subscription(JointTrajectory, MODULE_COMMAND, self._on_command, QoS.COMMAND)
         t.add_on_set_parameters_callback(self._on_set)
         dt = 1.0 / self.sim.params.rate_hz
         if self.mode == 'realtime':

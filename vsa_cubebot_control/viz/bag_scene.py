@@ -26,8 +26,7 @@ from .robot_tree import RobotTree
 from ..topics import DRAWING_LIVE, DRAWING_SCENE, PEN_TIP, ROBOT_DESCRIPTION, SERVO_MARKERS, TF, TF_STATIC
 
 MARKER_TOPICS = (DRAWING_SCENE, DRAWING_LIVE, SERVO_MARKERS)
-PEN_TIP_TOPIC = PEN_TIP
-TOPICS = (ROBOT_DESCRIPTION, TF_STATIC, TF, PEN_TIP_TOPIC) + MARKER_TOPICS
+TOPICS = (ROBOT_DESCRIPTION, TF_STATIC, TF, PEN_TIP) + MARKER_TOPICS
 
 
 def _pose(t) -> np.ndarray:
@@ -156,8 +155,8 @@ def read_scene(bag: Union[str, Path], start_s: Optional[float] = None, end_s: Op
         st = np.array(stamps, dtype=np.int64)
         order = np.argsort(st, kind='stable')
         frames[child] = FrameSeries(parent, st[order], np.array(poses)[order])
-    tip_t = extract.header_stamps(datas[PEN_TIP_TOPIC])
-    tips = extract.stamped_floats(datas[PEN_TIP_TOPIC], 3)
+    tip_t = extract.header_stamps(datas[PEN_TIP])
+    tips = extract.stamped_floats(datas[PEN_TIP], 3)
     scene: List[Marker] = []
     for d in datas[DRAWING_SCENE][-1:]:
         scene = list(deserialize(MarkerArray, d).markers)
