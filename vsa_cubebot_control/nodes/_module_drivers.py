@@ -15,9 +15,8 @@ import numpy as np
 from ..errors import ConfigError, VsaCubebotError
 from ..transport import QoS
 from ..transport.messages import Clock, JointState, JointTrajectory, JointTrajectoryPoint
+from ..topics import CLOCK, MODULE_COMMAND, MODULE_MEASUREMENTS
 
-COMMAND_TOPIC = '/vsa_cubes/command'
-MEASUREMENT_TOPIC = '/vsa_cube_sim/measurements'
 
 
 class ModuleDriver(abc.ABC):
@@ -43,15 +42,15 @@ class SimModules(ModuleDriver):
     def __init__(self, bridge: Any, use_sim_time: bool) -> None:
         transport = bridge.transport
         self.transport = transport
-        self.pub = transport.create_publisher(JointTrajectory, COMMAND_TOPIC, QoS.COMMAND)
+        self.pub = transport.create_publisher(JointTrajectory, MODULE_COMMAND, QoS.COMMAND)
         self.cmd = JointTrajectory(joint_names=list(bridge.plan_names),
                                    points=[JointTrajectoryPoint(positions=[0.0] * (2 * bridge.n))])
-        transport.create_subscription(JointState, MEASUREMENT_TOPIC, bridge._on_measurement, QoS.STREAM)
+        transport.create_subscription(JointState, MODULE_MEASUREMENTS, bridge._on_measurement, QoS.STREAM)
         if use_sim_time:
             # Sim time stands still until the simulator has our first reference: repeat it on
             # every (idle) /clock until measurements arrive (messages before the simulator's
             # subscription matched are lost: command QoS is volatile).
-            transport.create_subscription(Clock, '/clock', bridge._on_clock, QoS.CLOCK_SUB)
+            transport.create_subscription(Clock, CLOCK, bridge._on_clock, QoS.CLOCK_SUB)
 
     def send(self, ref: np.ndarray) -> None:
         self.cmd.points[0].positions = ref.tolist()

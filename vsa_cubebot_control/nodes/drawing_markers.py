@@ -56,10 +56,10 @@ from ._joint_names import module_state_names, shaft_names, stiffness_names
 from ._markers import arrow, color, delete, line_strip, stiffness_ellipsoid, triangle_list
 from ._trajectory_msgs import FRAME_ID, name_order, parse_trajectory
 from .state_publisher import transform_msg
+from ..topics import (CONTACT_WRENCH, DESIRED_PATH, DRAWING_LIVE, DRAWING_SCENE, MODULE_MEASUREMENTS, PEN_TIP,
+                      STIFFNESS_TRAJECTORY, TF_STATIC, TRACKING_ERROR)
 
 PLANE_FRAME = 'drawing_plane'
-SCENE_TOPIC = '/drawing_markers/scene'
-LIVE_TOPIC = '/drawing_markers/live'
 #: The node's parameters, the one source (msg_docs/parameters/drawing_markers.md).
 PARAMETERS = ParameterTable('drawing_markers', (
     Param('arm_config', '', "arm / circle / design file ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
@@ -79,7 +79,6 @@ PARAMETERS = ParameterTable('drawing_markers', (
     Param('surface_half_size_mm', 75.0, 'surface marker half width', 'mm', range=(0.0, 1e6), read_only=True),
     Param('surface_cells', 24, 'surface grid cells per side', range=(1, 400), read_only=True),
 ))
-ERROR_TOPIC = '/drawing_markers/tracking_error'
 DESIRED = color(0.1, 0.1, 0.1, 1.0)
 SURFACE = color(0.85, 0.80, 0.65, 0.85)
 PLANNED = color(1.0, 0.55, 0.0, 0.45)
@@ -128,17 +127,17 @@ class DrawingMarkers:
         self._fallback = None
         self.diag = Diagnostics(t, f'{t.node_name}: markers')
         self.diag.set(OK, 'waiting for the plan')
-        self.scene_pub = t.create_publisher(MarkerArray, SCENE_TOPIC, QoS.PLAN)
-        self.live_pub = t.create_publisher(MarkerArray, LIVE_TOPIC, QoS.STREAM)
-        self.error_pub = t.create_publisher(Vector3Stamped, ERROR_TOPIC, QoS.STREAM)
-        self.static_pub = t.create_publisher(TFMessage, '/tf_static', QoS.PLAN)
-        t.create_subscription(Path, '/circle/desired_path', self._on_path, QoS.PLAN)
-        t.create_subscription(JointTrajectory, '/circle/stiffness_trajectory', self._on_stiffness, QoS.PLAN)
+        self.scene_pub = t.create_publisher(MarkerArray, DRAWING_SCENE, QoS.PLAN)
+        self.live_pub = t.create_publisher(MarkerArray, DRAWING_LIVE, QoS.STREAM)
+        self.error_pub = t.create_publisher(Vector3Stamped, TRACKING_ERROR, QoS.STREAM)
+        self.static_pub = t.create_publisher(TFMessage, TF_STATIC, QoS.PLAN)
+        t.create_subscription(Path, DESIRED_PATH, self._on_path, QoS.PLAN)
+        t.create_subscription(JointTrajectory, STIFFNESS_TRAJECTORY, self._on_stiffness, QoS.PLAN)
         # 200 Hz streams: kept as bytes and read straight from the CDR (the wrench and the
         # measurements only at the live rate), a full decode of each costs ~10x more
-        t.create_serialized_subscription(PointStamped, '/vsa_cube_sim/pen_tip', self._on_tip, QoS.TF)  # 100 deep
-        t.create_serialized_subscription(WrenchStamped, '/vsa_cube_sim/contact_wrench', self._on_wrench, QoS.STREAM)
-        t.create_serialized_subscription(JointState, '/vsa_cube_sim/measurements', self._on_measurements, QoS.STREAM)
+        t.create_serialized_subscription(PointStamped, PEN_TIP, self._on_tip, QoS.TF)  # 100 deep
+        t.create_serialized_subscription(WrenchStamped, CONTACT_WRENCH, self._on_wrench, QoS.STREAM)
+        t.create_serialized_subscription(JointState, MODULE_MEASUREMENTS, self._on_measurements, QoS.STREAM)
 
     # ---- plan (latched scene)
     def _on_path(self, msg: Path) -> None:

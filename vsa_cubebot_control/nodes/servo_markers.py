@@ -32,8 +32,8 @@ from ..transport.parameter_table import declare_table
 from ..transport.messages import Float64MultiArray, Header, MarkerArray, PoseStamped, WrenchStamped
 from ..rotations import matrix_from_wxyz
 from ._markers import arrow, color, delete, stiffness_ellipsoid
+from ..topics import SERVO_MARKERS
 
-TOPIC = '/servo_markers/markers'
 NODE_NAME = 'servo_markers'
 #: The node's parameters, the one source (msg_docs/parameters/servo_markers.md).
 PARAMETERS = ParameterTable(NODE_NAME, (
@@ -81,7 +81,7 @@ class ServoMarkers:
         self.frame = servo_params.get('reference_frame', SERVO_PARAMETERS.default('reference_frame')) or 'base_link'
         self.current = None
         self.last_ns: Optional[int] = None
-        self.pub = t.create_publisher(MarkerArray, TOPIC, QoS.STREAM)
+        self.pub = t.create_publisher(MarkerArray, SERVO_MARKERS, QoS.STREAM)
         base = f'/{servo}'
         t.create_subscription(PoseStamped, f'{base}/target_pose', self._on_target, QoS.COMMAND)
         t.create_subscription(Float64MultiArray, f'{base}/target_stiffness', self._on_stiffness, QoS.COMMAND)

@@ -30,9 +30,8 @@ from ..transport.messages import JointTrajectory, Path
 from ..transport.parameter_table import Param, declare_table
 from ._diagnostics import ERROR, OK, Diagnostics
 from ._trajectory_msgs import path_msg, trajectory_msg
+from ..topics import DESIRED_PATH, EQUILIBRIUM_TRAJECTORY
 
-EQUILIBRIUM_TOPIC = '/circle/equilibrium_trajectory'
-PATH_TOPIC = '/circle/desired_path'
 CIRCLE_KEYS = ('centre_mm', 'radius_mm', 'plane_normal', 'points', 'period_s', 'elbow')
 
 _FROM_ARM = "arm_config's circle.{}"
@@ -68,8 +67,8 @@ class TrajectoryPlanner:
                     'period_s': float(task.period), 'elbow': int(task.elbow)}
         declared = declare_table(transport, PARAMETERS[1:], {f'circle.{k}': v for k, v in defaults.items()})
         self.circle: Dict[str, Any] = {key: declared[f'circle.{key}'] for key in CIRCLE_KEYS}
-        self.traj_pub = transport.create_publisher(JointTrajectory, EQUILIBRIUM_TOPIC, QoS.PLAN)
-        self.path_pub = transport.create_publisher(Path, PATH_TOPIC, QoS.PLAN)
+        self.traj_pub = transport.create_publisher(JointTrajectory, EQUILIBRIUM_TRAJECTORY, QoS.PLAN)
+        self.path_pub = transport.create_publisher(Path, DESIRED_PATH, QoS.PLAN)
         self.diag = Diagnostics(transport, f'{transport.node_name}: plan')
         self.plans_published = 0
         transport.add_on_set_parameters_callback(self._on_set)
