@@ -111,10 +111,12 @@ READ_ONLY_CALLS = [
     ('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length'),
     ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
     ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
-    ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', '--no-daemon'),
+    ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
+    ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon'),
     ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
+    ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon'),
 ]
 
 
@@ -238,10 +240,12 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graph):
 
 # ---------------------------------------------------------------- parameters
 def test_param_list_get_describe(graph):
-    listed, got, described = parallel(
+    listed, got, described, sim = parallel(
         lambda: graph.cli('param', 'list', '/cartesian_stiffness_servo', '--no-daemon').stdout,
         lambda: graph.cli('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon').stdout,
-        lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm',
+        lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider',
+                          '--no-daemon').stdout,
+        lambda: graph.cli('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout',
                           '--no-daemon').stdout)
     names = set(listed.split())
     assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
@@ -249,16 +253,27 @@ def test_param_list_get_describe(graph):
     assert got.strip() == "String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', 'joint7']", got
     assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), described
     assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
+    # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
+    assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n', described), \
+        described
+    assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n\s+Max value: 1000000\n',
+                     described), described
+    # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
+    assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
+                     r'\s+Max value: 20000\.0\n', sim), sim
+    assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
+                     r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
 
 
 def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
     def set_(node, name, value):
         res = graph.cli('param', 'set', node, name, value, '--no-daemon')
         return (res.stdout + res.stderr).strip()  # ros2 param set prints a failure on stderr
-    unreachable, wrong_type, out_of_range = parallel(
+    unreachable, wrong_type, out_of_range, open_end = parallel(
         lambda: set_('/trajectory_planner', 'circle.radius_mm', '2000.0'),
         lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', 'soft'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'))
+        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'),
+        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '0.0'))
     # the planner refuses a circle it cannot reach and says why: the point and the reachable band
     assert unreachable.startswith('Setting parameter failed:'), unreachable
     assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
@@ -268,7 +283,14 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
         assert 'damping_ratio' in wrong_type, wrong_type
     else:
         assert 'Wrong parameter type' in wrong_type, wrong_type
-    assert out_of_range.startswith('Setting parameter failed:') and '(0, 5]' in out_of_range, out_of_range
+    # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
+    assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
+    if graph.backend == 'dds':
+        assert '7.0 outside 0..5' in out_of_range, out_of_range
+    else:   # rclpy applies the descriptor itself, before our callback, in its own words
+        assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
+    # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
+    assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
     assert set_('/trajectory_planner', 'circle.period_s', '12.5') == 'Set parameter successful'
     after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
     assert after == 'Double value is: 12.5', after
