@@ -167,8 +167,8 @@ def read_scene(bag: Union[str, Path], start_s: Optional[float] = None, end_s: Op
         T[:, :3, 3] = xq[:, :3]
         T[:, 3, 3] = 1.0
         frames[child] = FrameSeries(parent, st[order], T)
-    tip_t = extract.header_stamps(datas[PEN_TIP_TOPIC])
-    tips = extract.stamped_floats(datas[PEN_TIP_TOPIC], 3)
+    tip_t = extract.header_stamps(datas[PEN_TIP])
+    tips = extract.stamped_floats(datas[PEN_TIP], 3)
     scene: List[Marker] = []
     for d in datas[DRAWING_SCENE][-1:]:
         scene = list(deserialize(MarkerArray, d).markers)
