@@ -1,7 +1,7 @@
 """ament_python / pip build script for vsa_cubebot_control."""
 from pathlib import Path
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 PACKAGE = 'vsa_cubebot_control'
 HERE = Path(__file__).resolve().parent
@@ -31,6 +31,12 @@ def _share_tree(folder: str) -> list:
     return sorted(entries.items())
 
 
+#: The servo's compiled cycle (vsa_cubebot_control/servo/kernel.py drives it). Optional: without a C
+#: compiler or Python headers the build goes on and the servo runs its pure-Python path.
+SERVO_KERNEL = Extension(f'{PACKAGE}.servo._servo_kernel', [f'{PACKAGE}/servo/_servo_kernel.c'],
+                         extra_compile_args=['-O2', '-fno-fast-math'], optional=True)
+
+
 setup(
     name=PACKAGE,
     version='0.1.0',
@@ -50,6 +56,7 @@ setup(
                      for line in (HERE / 'requirements.txt').read_text().splitlines()
                      if line.split('#')[0].strip()],
     },
+    ext_modules=[SERVO_KERNEL],
     zip_safe=False,
     maintainer='vsa_cubebot_control maintainers',
     maintainer_email='maintainers@vsa-cubebot-control.invalid',

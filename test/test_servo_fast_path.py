@@ -8,6 +8,7 @@ and back): every torque agrees to 1e-12 relative (max-norm), and so do the statu
 """
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -15,11 +16,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from vsa_cubebot_control.arm_setup import load_arm
+from vsa_cubebot_control.errors import InputError
 from vsa_cubebot_control.servo.laws import LAWS
 from vsa_cubebot_control.servo.robot_model import Kinematics, transform
+from vsa_cubebot_control.servo import kernel as kernel_module
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 
 RTOL = 1e-12
+#: the compiled kernel is tested wherever it is built; make setup builds it (test_compiled_kernel_is_built)
+KERNELS = [pytest.param('compiled', marks=pytest.mark.skipif(not kernel_module.available(),
+                                                             reason='compiled servo kernel not built')), 'python']
 ARMS = {name: load_arm(name) for name in ('k1607', 'panda')}
 
 
@@ -28,10 +34,10 @@ def _spd(rng, scale, n=6):
     return (A @ A.T + n * np.eye(n)) * scale / n
 
 
-def _configure(rng, setup, law, fast):
+def _configure(rng, setup, law, fast, kernel='python'):
     n = setup.robot.nv
     servo = CartesianStiffnessServo(setup.robot, algorithm=law, friction=setup.compensation, fast=fast,
-                                    joint_damping=rng.uniform(0, 600, n), blend_time=0.005)
+                                    joint_damping=rng.uniform(0, 600, n), blend_time=0.005, kernel=kernel)
     kp = np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)])
     servo.set_stiffness(kp if rng.random() < 0.5 else kp + 0.3 * _spd(rng, 300.0))
     servo.set_damping_ratio(rng.uniform(0.2, 2.0))
@@ -57,15 +63,18 @@ def _close(a, b):
     return np.abs(a - b).max() <= RTOL * max(np.abs(b).max(), 1e-300)
 
 
+@pytest.mark.parametrize('kernel', KERNELS)
 @pytest.mark.parametrize('arm', sorted(ARMS))
 @pytest.mark.parametrize('law', sorted(LAWS))
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
-def test_fast_path_equals_reference(arm, law, seed):
+def test_fast_path_equals_reference(kernel, arm, law, seed):
+    """Both fast cycles, the compiled one (servo/kernel.py) and the pure-Python one, against the reference."""
     setup = ARMS[arm]
     n = setup.robot.nv
     q0 = setup.configurations['figure3']
-    servos = [_configure(np.random.default_rng(seed), setup, law, fast) for fast in (True, False)]
+    servos = [_configure(np.random.default_rng(seed), setup, law, fast, kernel) for fast in (True, False)]
+    assert servos[0].kernel == kernel
     rng = np.random.default_rng(seed + 1)
     q = q0 + rng.uniform(-0.4, 0.4, n)
     kin = Kinematics(setup.robot)
@@ -76,6 +85,7 @@ def test_fast_path_equals_reference(arm, law, seed):
             s.set_target(*target)
     other = sorted(LAWS)[rng.integers(len(LAWS))]
     t = 0.0
+    servo_cycles = 0
     for k in range(12):
         qdot = rng.uniform(-1.0, 1.0, n)
         qk = q + 0.01 * k * rng.uniform(-1, 1, n)
@@ -89,6 +99,7 @@ def test_fast_path_equals_reference(arm, law, seed):
         fast, ref = servos
         assert _close(taus[0], taus[1]), (k, taus[0] - taus[1])
         assert fast.status.mode == ref.status.mode and fast.status.reason == ref.status.reason
+        servo_cycles += ref.status.mode == 'servo'
         assert fast.status.blending == ref.status.blending
         assert fast.status.error_clamped == ref.status.error_clamped
         assert np.array_equal(fast.status.saturated, ref.status.saturated)
@@ -97,6 +108,9 @@ def test_fast_path_equals_reference(arm, law, seed):
     for a, b in zip(fast.current_pose(), ref.current_pose()):
         assert _close(a, b)
     assert _close(fast.quaternion('xyzw'), ref.quaternion('xyzw'))
+    if kernel == 'compiled':       # the compiled cycle did the ordinary cycles, not the Python path
+        # (the Python path only for the first cycle, the first after a switch, a new IK target)
+        assert fast._compiled.cycles >= servo_cycles - 3, (fast._compiled.cycles, servo_cycles)
 
 
 @pytest.mark.parametrize('arm', sorted(ARMS))
@@ -119,3 +133,34 @@ def test_fast_path_is_the_default_and_reference_is_plain():
     assert CartesianStiffnessServo(setup.robot).fast
     ref = CartesianStiffnessServo(setup.robot, fast=False)
     assert ref._servo.__func__ is CartesianStiffnessServo._servo and not ref.kin.fast
+
+
+def test_compiled_kernel_is_built():
+    """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_SERVO_KERNEL=python opts out."""
+    if os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python':
+        pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
+    assert kernel_module.available(), kernel_module.IMPORT_ERROR
+    assert CartesianStiffnessServo(ARMS['k1607'].robot).kernel == 'compiled'
+
+
+def test_kernel_selection_and_clean_fallback(monkeypatch):
+    robot = ARMS['panda'].robot
+    assert CartesianStiffnessServo(robot, kernel='python').kernel == 'python'
+    assert CartesianStiffnessServo(robot, fast=False, kernel='compiled').kernel == 'reference'
+    with pytest.raises(InputError, match='kernel'):
+        CartesianStiffnessServo(robot, kernel='numba')
+    monkeypatch.setenv(kernel_module.ENV_VAR, 'python')
+    assert CartesianStiffnessServo(robot).kernel == 'python'          # 'auto' follows the environment
+    monkeypatch.setenv(kernel_module.ENV_VAR, 'fortran')
+    with pytest.raises(InputError, match=kernel_module.ENV_VAR):
+        CartesianStiffnessServo(robot)
+    monkeypatch.delenv(kernel_module.ENV_VAR)
+    # the extension missing (no compiler at install time): 'auto' runs the Python path, 'compiled' says why
+    monkeypatch.setattr(kernel_module, '_servo_kernel', None)
+    monkeypatch.setattr(kernel_module, 'IMPORT_ERROR', 'No module named _servo_kernel')
+    servo = CartesianStiffnessServo(robot)
+    assert servo.kernel == 'python'
+    q = ARMS['panda'].configurations['figure3']
+    assert np.all(np.isfinite(servo.step(q, np.zeros(robot.nv), 0.0)))
+    with pytest.raises(InputError, match='No module named _servo_kernel'):
+        CartesianStiffnessServo(robot, kernel='compiled')

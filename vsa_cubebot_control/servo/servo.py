@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import InputError, UnreachableError, VsaCubebotError
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
+from .kernel import compiled_cycle
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
 from ..rotations import matrix_from_wxyz as matrix_from_quaternion
 from ..rotations import quaternion_wxyz as quaternion_from_matrix
@@ -180,7 +181,8 @@ class CartesianStiffnessServo:
                  torque_limit=None, torque_rate_limit=math.inf, max_translation_error: float = 0.2,
                  max_rotation_error: float = 0.6, stale_timeout: float = 0.05, blend_time: float = 0.2,
                  fallback_damping=None, check_conditioning: bool = False, fast: bool = True,
-                 max_future_stamp: float = 0.01, position_margin: float = 0.2, velocity_factor: float = 3.0):
+                 max_future_stamp: float = 0.01, position_margin: float = 0.2, velocity_factor: float = 3.0,
+                 kernel: str = 'auto'):
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -240,6 +242,10 @@ class CartesianStiffnessServo:
             self._lists: Dict[int, tuple] = {}
             self._no_flags = np.zeros(n, bool)
             self._no_flags.flags.writeable = False          # shared by every cycle without a flag
+        #: the compiled cycle (servo/kernel.py; ``kernel`` 'auto', 'compiled' or 'python'), None: Python
+        self._compiled = compiled_cycle(self, kernel, self._friction_terms) if self.fast else None
+        if self._compiled is not None:
+            self._limit = self._compiled.limit           # one limit state, whichever path computed raw
 
     # ---------------------------------------------------------------- parameters
     def _get_law(self, name: str) -> StiffnessLaw:
@@ -474,6 +480,11 @@ class CartesianStiffnessServo:
             raise InputError('parameter', name, 'one of ' + ', '.join(sorted(setters)))
         setters[name](value)
 
+    @property
+    def kernel(self) -> str:
+        """Which cycle runs: 'compiled' (servo/kernel.py), 'python' (the fast path) or 'reference'."""
+        return 'compiled' if self._compiled is not None else 'python' if self.fast else 'reference'
+
     # ---------------------------------------------------------------- cycle
     def current_pose(self):
         """(p, R) of the tool in the reference frame at the last step's q."""
@@ -490,6 +501,10 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
+        if self._compiled is not None:
+            tau = self._compiled.step(q, qdot, t, state_time, received_time)
+            if tau is not None:
+                return tau
         q = np.asarray(q, dtype=float)
         qdot = np.asarray(qdot, dtype=float)
         status = self.status

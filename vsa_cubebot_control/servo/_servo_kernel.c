@@ -1,0 +1,974 @@
+/* Compiled servo cycle of CartesianStiffnessServo (seed 001): one call per 1 kHz cycle.
+ *
+ * What the Python fast path (servo.py `_servo_fast`, `_limit_fast`) does in ~40 numpy / Python
+ * calls, done here in one: tool pose and Jacobian from Pinocchio's data (data.J, data.oMi, read
+ * through live numpy views), pose error (Pinocchio's log3 algorithm), error clamp, elbow angle and
+ * its Jacobian row, the six laws (2) (6) (7) (8) (9) (11), gravity and friction compensation,
+ * torque-rate and torque limits. Pinocchio itself (computeJointJacobians / computeAllTerms,
+ * computeGeneralizedGravity) is still called from Python before: this file only reads its results.
+ *
+ * No ROS, no numpy C API: buffers through the Python buffer protocol, float64, any strides.
+ * Anything unusual (non-finite or non-physical input, a rotation error near pi, an unhealthy
+ * elbow parameterisation, a matrix that is not positive definite, a non-finite torque) returns an
+ * int code before any state is changed, and the caller runs the Python path for that cycle, which
+ * gives the reason text. Python wrapper: servo/kernel.py. Units SI.
+ *
+ * Build: setup.py (optional extension: without a C compiler the pure-Python path is used).
+ * Compile without -ffast-math: the NaN tests and the limit semantics need IEEE comparisons.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define NMAX 7
+
+enum { OK = 0, BAD_INPUT = 1, SINGULAR_LOG = 2, ELBOW_UNHEALTHY = 3, NOT_POSDEF = 4, NOT_FINITE = 5 };
+
+/* ------------------------------------------------------------------ buffers */
+typedef struct {
+    PyObject *obj;
+    Py_buffer view;
+    int held;
+} Arg;
+
+static void arg_release(Arg *a)
+{
+    if (a->held) {
+        PyBuffer_Release(&a->view);
+        Py_DECREF(a->obj);
+        a->held = 0;
+        a->obj = NULL;
+    }
+}
+
+/* Acquire (or reuse, if the same object as last time) a float64 buffer of shape (d0) or (d0, d1). */
+static int arg_get(Arg *a, PyObject *obj, int writable, const char *name, int ndim, Py_ssize_t d0, Py_ssize_t d1)
+{
+    if (a->held && a->obj == obj)
+        return 0;
+    arg_release(a);
+    if (PyObject_GetBuffer(obj, &a->view, PyBUF_STRIDES | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    const char *f = a->view.format ? a->view.format : "B";
+    if (*f == '<' || *f == '=' || *f == '@')
+        f++;
+    if (strcmp(f, "d") != 0 || a->view.itemsize != 8 || a->view.ndim != ndim || a->view.shape[0] != d0
+        || (ndim == 2 && a->view.shape[1] != d1)) {
+        PyBuffer_Release(&a->view);
+        PyErr_Format(PyExc_ValueError, "%s: expected a float64 array of shape (%zd%s%zd)", name, d0,
+                     ndim == 2 ? ", " : "", ndim == 2 ? d1 : (Py_ssize_t)0);
+        return -1;
+    }
+    Py_INCREF(obj);
+    a->obj = obj;
+    a->held = 1;
+    return 0;
+}
+
+static inline double at1(const Arg *a, Py_ssize_t i)
+{
+    return *(const double *)((const char *)a->view.buf + i * a->view.strides[0]);
+}
+
+static inline double at2(const Arg *a, Py_ssize_t i, Py_ssize_t j)
+{
+    return *(const double *)((const char *)a->view.buf + i * a->view.strides[0] + j * a->view.strides[1]);
+}
+
+static inline double *ptr1(Arg *a, Py_ssize_t i)
+{
+    return (double *)((char *)a->view.buf + i * a->view.strides[0]);
+}
+
+static inline double *ptr2(Arg *a, Py_ssize_t i, Py_ssize_t j)
+{
+    return (double *)((char *)a->view.buf + i * a->view.strides[0] + j * a->view.strides[1]);
+}
+
+static void load2(const Arg *a, double *dst, int rows, int cols)
+{
+    for (int i = 0; i < rows; i++)
+        for (int j = 0; j < cols; j++)
+            dst[i * cols + j] = at2(a, i, j);
+}
+
+/* ------------------------------------------------------------------ small dense algebra */
+static void cross(const double *a, const double *b, double *out)
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+/* Cholesky M = L L^T of an n x n symmetric matrix (row-major, lower triangle used); 0 on success. */
+static int cholesky(const double *M, double *L, int n)
+{
+    memset(L, 0, sizeof(double) * n * n);
+    for (int j = 0; j < n; j++) {
+        double d = M[j * n + j];
+        for (int k = 0; k < j; k++)
+            d -= L[j * n + k] * L[j * n + k];
+        if (!(d > 0.0))
+            return -1;
+        d = sqrt(d);
+        L[j * n + j] = d;
+        for (int i = j + 1; i < n; i++) {
+            double s = M[i * n + j];
+            for (int k = 0; k < j; k++)
+                s -= L[i * n + k] * L[j * n + k];
+            L[i * n + j] = s / d;
+        }
+    }
+    return 0;
+}
+
+/* x = (L L^T)^-1 b in place (b length n). */
+static void chol_solve(const double *L, double *b, int n)
+{
+    for (int i = 0; i < n; i++) {
+        double s = b[i];
+        for (int k = 0; k < i; k++)
+            s -= L[i * n + k] * b[k];
+        b[i] = s / L[i * n + i];
+    }
+    for (int i = n - 1; i >= 0; i--) {
+        double s = b[i];
+        for (int k = i + 1; k < n; k++)
+            s -= L[k * n + i] * b[k];
+        b[i] = s / L[i * n + i];
+    }
+}
+
+/* Eigen-decomposition of a symmetric n x n matrix (cyclic Jacobi): A = W diag(lam) W^T. */
+static void jacobi_eigen(const double *A_in, double *lam, double *W, int n)
+{
+    double A[NMAX * NMAX];
+    memcpy(A, A_in, sizeof(double) * n * n);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            W[i * n + j] = i == j ? 1.0 : 0.0;
+    for (int sweep = 0; sweep < 100; sweep++) {
+        double off = 0.0, diag = 0.0;
+        for (int i = 0; i < n; i++) {
+            diag += A[i * n + i] * A[i * n + i];
+            for (int j = i + 1; j < n; j++)
+                off += A[i * n + j] * A[i * n + j];
+        }
+        if (off <= 1e-34 * diag || off == 0.0)
+            break;
+        for (int p = 0; p < n - 1; p++) {
+            for (int q = p + 1; q < n; q++) {
+                double apq = A[p * n + q];
+                if (apq == 0.0)
+                    continue;
+                double theta = (A[q * n + q] - A[p * n + p]) / (2.0 * apq);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1.0));
+                double c = 1.0 / sqrt(t * t + 1.0), s = t * c;
+                for (int k = 0; k < n; k++) {          /* A <- A G (columns p, q) */
+                    double akp = A[k * n + p], akq = A[k * n + q];
+                    A[k * n + p] = c * akp - s * akq;
+                    A[k * n + q] = s * akp + c * akq;
+                }
+                for (int k = 0; k < n; k++) {          /* A <- G^T A (rows p, q) */
+                    double apk = A[p * n + k], aqk = A[q * n + k];
+                    A[p * n + k] = c * apk - s * aqk;
+                    A[q * n + k] = s * apk + c * aqk;
+                }
+                for (int k = 0; k < n; k++) {          /* W <- W G */
+                    double wkp = W[k * n + p], wkq = W[k * n + q];
+                    W[k * n + p] = c * wkp - s * wkq;
+                    W[k * n + q] = s * wkp + c * wkq;
+                }
+            }
+        }
+    }
+    for (int i = 0; i < n; i++)
+        lam[i] = A[i * n + i];
+}
+
+/* Dynamic damping B (seed 001, eq. 12) for inertia M and stiffness K (n x n): damping.py's
+ * dynamic_damping through L^-1 K L^-T = W diag(lam) W^T, B = (L W) diag(2 zeta sqrt(max(lam, m))) (L W)^T. */
+static int dynamic_damping(const double *M, const double *K, double zeta, double min_eig, double *B, int n)
+{
+    double L[NMAX * NMAX], X[NMAX * NMAX], A[NMAX * NMAX], W[NMAX * NMAX], lam[NMAX], LW[NMAX * NMAX];
+    if (cholesky(M, L, n))
+        return -1;
+    /* X = L^-1 K (forward substitution per column), A = X L^-T = (L^-1 X^T)^T, symmetric */
+    for (int c = 0; c < n; c++)
+        for (int i = 0; i < n; i++) {
+            double s = K[i * n + c];
+            for (int k = 0; k < i; k++)
+                s -= L[i * n + k] * X[k * n + c];
+            X[i * n + c] = s / L[i * n + i];
+        }
+    for (int r = 0; r < n; r++)              /* row r of A = L^-1 applied to row r of X */
+        for (int i = 0; i < n; i++) {
+            double s = X[r * n + i];
+            for (int k = 0; k < i; k++)
+                s -= L[i * n + k] * A[r * n + k];
+            A[r * n + i] = s / L[i * n + i];
+        }
+    for (int i = 0; i < n; i++)
+        for (int j = i + 1; j < n; j++) {
+            double m = 0.5 * (A[i * n + j] + A[j * n + i]);
+            A[i * n + j] = A[j * n + i] = m;
+        }
+    jacobi_eigen(A, lam, W, n);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k <= i; k++)
+                s += L[i * n + k] * W[k * n + j];
+            LW[i * n + j] = s;
+        }
+    double f[NMAX];
+    for (int k = 0; k < n; k++)
+        f[k] = 2.0 * zeta * sqrt(lam[k] > min_eig ? lam[k] : min_eig);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            double s = 0.0;
+            for (int k = 0; k < n; k++)
+                s += LW[i * n + k] * f[k] * LW[j * n + k];
+            B[i * n + j] = s;
+        }
+    return 0;
+}
+
+/* Pinocchio's log3 (src/spatial/log.hxx) for the non-singular branch; -1 near theta = pi. */
+static int log3(const double *R, double *w)
+{
+    const double eps = 2.220446049250313e-16;
+    const double prec = cbrt(eps);         /* TaylorSeriesExpansion<double>::precision<2>() = eps^(1/3) */
+    double c0[3] = {R[0], R[3], R[6]}, c1[3] = {R[1], R[4], R[7]}, c2[3];
+    double n0 = sqrt(c0[0] * c0[0] + c0[1] * c0[1] + c0[2] * c0[2]);
+    double n1 = sqrt(c1[0] * c1[0] + c1[1] * c1[1] + c1[2] * c1[2]);
+    for (int k = 0; k < 3; k++) {
+        c0[k] /= n0;
+        c1[k] /= n1;
+    }
+    cross(c0, c1, c2);
+    cross(c1, c2, c0);
+    double Rn[9] = {c0[0], c1[0], c2[0], c0[1], c1[1], c2[1], c0[2], c1[2], c2[2]};
+    double tr = Rn[0] + Rn[4] + Rn[8];
+    double cos_value = (tr - 1.0) / 2.0;
+    if (!(cos_value >= -1.0 + prec))
+        return -1;                          /* singular branch (theta near pi): Python path */
+    double acos_expansion = sqrt(2.0 * (1.0 - cos_value) + eps * eps);
+    double theta = tr <= 3.0 - prec ? acos(cos_value) : acos_expansion;
+    double a[3] = {0.5 * (Rn[7] - Rn[5]), 0.5 * (Rn[2] - Rn[6]), 0.5 * (Rn[3] - Rn[1])};
+    double nsq = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+    double t = theta >= prec ? theta / sin(theta) : 1.0 + nsq / 6.0 + nsq * nsq * 3.0 / 40.0;
+    for (int k = 0; k < 3; k++)
+        w[k] = t * a[k];
+    return 0;
+}
+
+/* ------------------------------------------------------------------ the kernel object */
+enum { P_DATA_J, P_R_PAR, P_T_PAR, P_G, P_M, P_NLE, P_S, P_E, P_W, P_TAU, P_WRENCH, P_P, P_R, P_LAST_Q,
+       P_LAST_RAW, P_RAW, P_ELBOW, NPERS };
+enum { A_Q, A_QDOT, A_KP, A_KV, A_KOP, A_KCD, A_TLIM, A_RLIM, A_PD, A_RD, A_PRE, A_TOOL, A_QLO, A_QHI, A_VMAX,
+       A_QD, A_BIN, A_BOUT, A_LRAW, NARGS };
+
+typedef struct {
+    PyObject_HEAD
+    int n;
+    int par;                 /* parent joint id of the tip frame (support: columns 0 .. par-1) */
+    int elbow[3];            /* joint ids of the shoulder, elbow and wrist points (0: no elbow) */
+    double tip_R[9], tip_t[3];
+    double v_ref[3], min_elbow_offset, min_reference_offset, null_mode_omega2;
+    int friction;            /* 0 none, 1 viscous + Coulomb (tanh), 2 sigmoid */
+    double fa[NMAX], fb[NMAX], fc[NMAX], fd[NMAX], vs;
+    double last_tau[NMAX], last_t;
+    int have_last_tau, have_last_raw;
+    Arg p[NPERS];
+    Arg a[NARGS];
+} Kernel;
+
+static void Kernel_dealloc(Kernel *self)
+{
+    for (int i = 0; i < NPERS; i++)
+        arg_release(&self->p[i]);
+    for (int i = 0; i < NARGS; i++)
+        arg_release(&self->a[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int read_vec(PyObject *obj, double *dst, int n, const char *name)
+{
+    Arg a = {0};
+    if (arg_get(&a, obj, 0, name, 1, n, 0) < 0)
+        return -1;
+    for (int i = 0; i < n; i++)
+        dst[i] = at1(&a, i);
+    arg_release(&a);
+    return 0;
+}
+
+/* Kernel(n, par, elbow_ids, tip_R, tip_t, v_ref, min_elbow_offset, min_reference_offset, null_mode_omega2,
+ *        friction_kind, fa, fb, fc, fd, smoothing_velocity, views...): see servo/kernel.py. */
+static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
+{
+    int n, par, kind, e0, e1, e2;
+    PyObject *tipR, *tipt, *vref, *fa, *fb, *fc, *fd, *views;
+    double mine, minr, omega2, vs;
+    if (!PyArg_ParseTuple(args, "ii(iii)OOOdddiOOOOdO", &n, &par, &e0, &e1, &e2, &tipR, &tipt, &vref, &mine,
+                          &minr, &omega2, &kind, &fa, &fb, &fc, &fd, &vs, &views))
+        return -1;
+    if (n < 1 || n > NMAX || par < 1 || par > n) {
+        PyErr_SetString(PyExc_ValueError, "Kernel: 1 <= n <= 7 joints and 1 <= parent joint <= n");
+        return -1;
+    }
+    self->n = n;
+    self->par = par;
+    self->elbow[0] = e0;
+    self->elbow[1] = e1;
+    self->elbow[2] = e2;
+    Arg tmp = {0};
+    if (arg_get(&tmp, tipR, 0, "tip_R", 2, 3, 3) < 0)
+        return -1;
+    load2(&tmp, self->tip_R, 3, 3);
+    arg_release(&tmp);
+    if (read_vec(tipt, self->tip_t, 3, "tip_t") || read_vec(vref, self->v_ref, 3, "v_ref")
+        || read_vec(fa, self->fa, n, "fa") || read_vec(fb, self->fb, n, "fb") || read_vec(fc, self->fc, n, "fc")
+        || read_vec(fd, self->fd, n, "fd"))
+        return -1;
+    self->min_elbow_offset = mine;
+    self->min_reference_offset = minr;
+    self->null_mode_omega2 = omega2;
+    self->friction = kind;
+    self->vs = vs;
+    if (!PyTuple_Check(views) || PyTuple_GET_SIZE(views) != NPERS) {
+        PyErr_Format(PyExc_ValueError, "Kernel: views must be a tuple of %d arrays", NPERS);
+        return -1;
+    }
+    static const char *names[NPERS] = {"data.J", "oMi[par].rotation", "oMi[par].translation", "data.g", "data.M",
+                                       "data.nle", "shoulder", "elbow", "wrist", "tau", "wrench", "p", "R",
+                                       "last_q", "last_raw", "raw", "elbow_out"};
+    const int shape[NPERS][3] = {{2, 6, n}, {2, 3, 3}, {1, 3, 0}, {1, n, 0}, {2, n, n}, {1, n, 0}, {1, 3, 0},
+                                 {1, 3, 0}, {1, 3, 0}, {1, n, 0}, {1, 6, 0}, {1, 3, 0}, {2, 3, 3}, {1, n, 0},
+                                 {1, n, 0}, {1, n, 0}, {1, 3, 0}};
+    for (int i = 0; i < NPERS; i++)
+        if (arg_get(&self->p[i], PyTuple_GET_ITEM(views, i), i >= P_TAU, names[i], shape[i][0], shape[i][1],
+                    shape[i][2]) < 0)
+            return -1;
+    self->have_last_tau = 0;
+    self->have_last_raw = 0;
+    self->last_t = 0.0;
+    return 0;
+}
+
+/* Rate limit against the last command (dt = t - last t, clamped at 0), torque limit, non-finite -> 0.
+ * Same semantics as servo.py `_limit_fast`. Updates the limit state. */
+static PyObject *apply_limits(Kernel *self, const double *raw, double t, const Arg *tlim, const Arg *rlim)
+{
+    int n = self->n;
+    double *tau = ptr1(&self->p[P_TAU], 0);
+    Arg *lr = &self->p[P_LAST_RAW];
+    for (int i = 0; i < n; i++)
+        *ptr1(lr, i) = raw[i];
+    self->have_last_raw = 1;
+    double dt = self->have_last_tau ? t - self->last_t : 0.0;
+    double d = dt > 0.0 ? dt : 0.0;
+    long sat = 0, rate = 0;
+    for (int i = 0; i < n; i++) {
+        double x = raw[i];
+        if (self->have_last_tau) {
+            double r = at1(rlim, i);
+            double step = r != INFINITY ? r * d : INFINITY;
+            double lo = self->last_tau[i] - step, hi = self->last_tau[i] + step;
+            if (x < lo) {
+                x = lo;
+                rate |= 1L << i;
+            } else if (x > hi) {
+                x = hi;
+                rate |= 1L << i;
+            }
+        }
+        double lim = at1(tlim, i);
+        if (x > lim || x < -lim) {
+            x = x > 0 ? lim : -lim;
+            sat |= 1L << i;
+        }
+        tau[i] = x - x == 0.0 ? x : 0.0;
+    }
+    for (int i = 0; i < n; i++)
+        self->last_tau[i] = tau[i];
+    self->have_last_tau = 1;
+    self->last_t = t;
+    return Py_BuildValue("ll", sat, rate);
+}
+
+static double get_double(PyObject *o, int *err)
+{
+    double v = PyFloat_AsDouble(o);
+    if (v == -1.0 && PyErr_Occurred())
+        *err = 1;
+    return v;
+}
+
+/* limit(raw, t, torque_limit, torque_rate_limit) -> (saturated mask, rate-limited mask) */
+static PyObject *Kernel_limit(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    int n = self->n, err = 0;
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "limit(raw, t, torque_limit, torque_rate_limit)");
+        return NULL;
+    }
+    Arg rawa = {0};
+    if (arg_get(&rawa, args[0], 0, "raw", 1, n, 0) < 0)
+        return NULL;
+    double raw[NMAX];
+    for (int i = 0; i < n; i++)
+        raw[i] = at1(&rawa, i);
+    arg_release(&rawa);
+    double t = get_double(args[1], &err);
+    if (err || arg_get(&self->a[A_TLIM], args[2], 0, "torque_limit", 1, n, 0) < 0
+        || arg_get(&self->a[A_RLIM], args[3], 0, "torque_rate_limit", 1, n, 0) < 0)
+        return NULL;
+    return apply_limits(self, raw, t, &self->a[A_TLIM], &self->a[A_RLIM]);
+}
+
+/* reset(): forget the limit state (no last command). */
+static PyObject *Kernel_reset(Kernel *self, PyObject *unused)
+{
+    self->have_last_tau = 0;
+    self->have_last_raw = 0;
+    Py_RETURN_NONE;
+}
+
+/* cycle(law, q, qdot, t, Kp, kv, Kop, Kcd, torque_limit, rate_limit, max_translation, max_rotation,
+ *       p_d, R_d, tool_frame, plain, pre, tool, q_lo, q_hi, v_max, ks, kd, jsd, zeta, elbow_target,
+ *       q_d, B_in, B_out, recompute_B, limit_now)
+ * -> int code (nothing changed: run the Python path) or (clamped, saturated mask, rate mask). */
+static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    const int n = self->n;
+    int err = 0;
+    if (nargs != 31) {
+        PyErr_SetString(PyExc_TypeError, "cycle() takes 31 arguments");
+        return NULL;
+    }
+    long law = PyLong_AsLong(args[0]);
+    if (law == -1 && PyErr_Occurred())
+        return NULL;
+    Arg *A = self->a;
+    if (arg_get(&A[A_Q], args[1], 0, "q", 1, n, 0) < 0 || arg_get(&A[A_QDOT], args[2], 0, "qdot", 1, n, 0) < 0)
+        return NULL;
+    double t = get_double(args[3], &err);
+    double max_tr = get_double(args[10], &err), max_rot = get_double(args[11], &err);
+    long tool_frame = PyLong_AsLong(args[14]), plain = PyLong_AsLong(args[15]);
+    double ks = get_double(args[21], &err), kd = get_double(args[22], &err), jsd = get_double(args[23], &err);
+    double zeta = get_double(args[24], &err), elbow_target = get_double(args[25], &err);
+    long recompute_B = PyLong_AsLong(args[29]), limit_now = PyLong_AsLong(args[30]);
+    if (err || PyErr_Occurred())
+        return NULL;
+    if (arg_get(&A[A_KP], args[4], 0, "Kp", 2, 6, 6) < 0 || arg_get(&A[A_KV], args[5], 0, "kv", 1, n, 0) < 0
+        || arg_get(&A[A_TLIM], args[8], 0, "torque_limit", 1, n, 0) < 0
+        || arg_get(&A[A_RLIM], args[9], 0, "torque_rate_limit", 1, n, 0) < 0
+        || arg_get(&A[A_PD], args[12], 0, "p_d", 1, 3, 0) < 0 || arg_get(&A[A_RD], args[13], 0, "R_d", 2, 3, 3) < 0
+        || arg_get(&A[A_QLO], args[18], 0, "q_lo", 1, n, 0) < 0 || arg_get(&A[A_QHI], args[19], 0, "q_hi", 1, n, 0) < 0
+        || arg_get(&A[A_VMAX], args[20], 0, "v_max", 1, n, 0) < 0)
+        return NULL;
+    if (law == 8 && arg_get(&A[A_KOP], args[6], 0, "operational_damping", 2, 6, 6) < 0)
+        return NULL;
+    if (law == 9 && arg_get(&A[A_KCD], args[7], 0, "cartesian_damping", 2, 6, 6) < 0)
+        return NULL;
+    if (!plain && (arg_get(&A[A_PRE], args[16], 0, "pre", 2, 4, 4) < 0
+                   || arg_get(&A[A_TOOL], args[17], 0, "tool", 2, 4, 4) < 0))
+        return NULL;
+    if (law == 2 && arg_get(&A[A_QD], args[26], 0, "q_d", 1, n, 0) < 0)
+        return NULL;
+    if (law == 11) {
+        if (arg_get(&A[A_BOUT], args[28], 1, "B_out", 2, n, n) < 0)
+            return NULL;
+        if (!recompute_B && arg_get(&A[A_BIN], args[27], 0, "B_in", 2, n, n) < 0)
+            return NULL;
+    }
+
+    /* --- input guards (the Python path words the reason) */
+    double q[NMAX], v[NMAX];
+    for (int i = 0; i < n; i++) {
+        q[i] = at1(&A[A_Q], i);
+        v[i] = at1(&A[A_QDOT], i);
+        if (!isfinite(q[i]) || !isfinite(v[i]) || !(q[i] >= at1(&A[A_QLO], i)) || !(q[i] <= at1(&A[A_QHI], i))
+            || !(fabs(v[i]) <= at1(&A[A_VMAX], i)))
+            return PyLong_FromLong(BAD_INPUT);
+    }
+    if (!isfinite(t))
+        return PyLong_FromLong(BAD_INPUT);
+
+    /* --- tool pose and Jacobian (kinematics: Kinematics.update) */
+    const Arg *P = self->p;
+    double Rpar[9], tpar[3], Rtip[9], ptip[3];
+    load2(&P[P_R_PAR], Rpar, 3, 3);
+    for (int k = 0; k < 3; k++)
+        tpar[k] = at1(&P[P_T_PAR], k);
+    for (int i = 0; i < 3; i++) {
+        double s = tpar[i];
+        for (int k = 0; k < 3; k++)
+            s += Rpar[i * 3 + k] * self->tip_t[k];
+        ptip[i] = s;
+        for (int j = 0; j < 3; j++) {
+            double r = 0.0;
+            for (int k = 0; k < 3; k++)
+                r += Rpar[i * 3 + k] * self->tip_R[k * 3 + j];
+            Rtip[i * 3 + j] = r;
+        }
+    }
+    double J[6 * NMAX];           /* world Jacobian of the tool point, [v; w] */
+    for (int c = 0; c < n; c++) {
+        if (c < self->par) {
+            double lin[3], ang[3], pxw[3];
+            for (int k = 0; k < 3; k++) {
+                lin[k] = at2(&P[P_DATA_J], k, c);
+                ang[k] = at2(&P[P_DATA_J], 3 + k, c);
+            }
+            cross(ptip, ang, pxw);
+            for (int k = 0; k < 3; k++) {
+                J[k * n + c] = lin[k] - pxw[k];
+                J[(3 + k) * n + c] = ang[k];
+            }
+        } else {
+            for (int k = 0; k < 6; k++)
+                J[k * n + c] = 0.0;
+        }
+    }
+    double p[3], R[9];
+    if (plain) {
+        memcpy(p, ptip, sizeof p);
+        memcpy(R, Rtip, sizeof R);
+    } else {
+        double pre[16], tool[16], r[3], RT[9];
+        load2(&A[A_PRE], pre, 4, 4);
+        load2(&A[A_TOOL], tool, 4, 4);
+        for (int i = 0; i < 3; i++) {
+            r[i] = 0.0;
+            for (int k = 0; k < 3; k++)
+                r[i] += Rtip[i * 3 + k] * tool[k * 4 + 3];
+        }
+        double Jl[6 * NMAX];
+        for (int c = 0; c < n; c++) {     /* v + w x r = v - r x w */
+            double ang[3] = {J[3 * n + c], J[4 * n + c], J[5 * n + c]}, rxw[3];
+            cross(r, ang, rxw);
+            for (int k = 0; k < 3; k++) {
+                Jl[k * n + c] = J[k * n + c] - rxw[k];
+                Jl[(3 + k) * n + c] = ang[k];
+            }
+        }
+        for (int c = 0; c < n; c++)
+            for (int i = 0; i < 3; i++) {
+                double sl = 0.0, sa = 0.0;
+                for (int k = 0; k < 3; k++) {
+                    sl += pre[i * 4 + k] * Jl[k * n + c];
+                    sa += pre[i * 4 + k] * Jl[(3 + k) * n + c];
+                }
+                J[i * n + c] = sl;
+                J[(3 + i) * n + c] = sa;
+            }
+        for (int i = 0; i < 3; i++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++)
+                s += pre[i * 4 + k] * (ptip[k] + r[k]);
+            p[i] = s + pre[i * 4 + 3];
+            for (int j = 0; j < 3; j++) {
+                double u = 0.0;
+                for (int k = 0; k < 3; k++)
+                    u += Rtip[i * 3 + k] * tool[k * 4 + j];
+                RT[i * 3 + j] = u;
+            }
+        }
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) {
+                double u = 0.0;
+                for (int k = 0; k < 3; k++)
+                    u += pre[i * 4 + k] * RT[k * 3 + j];
+                R[i * 3 + j] = u;
+            }
+    }
+
+    /* --- pose error x_d - x (pose_error.py), clamp (Limits.clamp_error), Jacobian in the error frame */
+    double pd[3], Rd[9], e[6], Rerr[9];
+    for (int k = 0; k < 3; k++)
+        pd[k] = at1(&A[A_PD], k);
+    load2(&A[A_RD], Rd, 3, 3);
+    double dp[3] = {pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]};
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++)
+                s += tool_frame ? R[k * 3 + i] * Rd[k * 3 + j] : Rd[i * 3 + k] * R[j * 3 + k];
+            Rerr[i * 3 + j] = s;
+        }
+    if (tool_frame) {
+        for (int i = 0; i < 3; i++)
+            e[i] = R[0 * 3 + i] * dp[0] + R[1 * 3 + i] * dp[1] + R[2 * 3 + i] * dp[2];
+    } else {
+        memcpy(e, dp, sizeof dp);
+    }
+    if (log3(Rerr, e + 3))
+        return PyLong_FromLong(SINGULAR_LOG);
+    int clamped = 0;
+    double nt = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    if (nt > max_tr) {
+        double s = max_tr / nt;
+        e[0] *= s, e[1] *= s, e[2] *= s;
+        clamped = 1;
+    }
+    double nr = sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5]);
+    if (nr > max_rot) {
+        double s = max_rot / nr;
+        e[3] *= s, e[4] *= s, e[5] *= s;
+        clamped = 1;
+    }
+    double Je[6 * NMAX];
+    if (tool_frame) {
+        for (int c = 0; c < n; c++)
+            for (int i = 0; i < 3; i++) {
+                double sl = 0.0, sa = 0.0;
+                for (int k = 0; k < 3; k++) {
+                    sl += R[k * 3 + i] * J[k * n + c];
+                    sa += R[k * 3 + i] * J[(3 + k) * n + c];
+                }
+                Je[i * n + c] = sl;
+                Je[(3 + i) * n + c] = sa;
+            }
+    } else {
+        memcpy(Je, J, sizeof(double) * 6 * n);
+    }
+
+    /* --- elbow angle and its Jacobian row (self_motion.py ElbowAngle.evaluate) */
+    int needs_elbow = (law == 7 || law == 11) && self->elbow[0] > 0;
+    double je[NMAX], e_psi = 0.0, psi = 0.0, na = 0.0, nrr = 0.0;
+    if (needs_elbow) {
+        double S[3], E[3], Wp[3];
+        for (int k = 0; k < 3; k++) {
+            S[k] = at1(&P[P_S], k);
+            E[k] = at1(&P[P_E], k);
+            Wp[k] = at1(&P[P_W], k);
+        }
+        double vx = self->v_ref[0], vy = self->v_ref[1], vz = self->v_ref[2];
+        double wx = Wp[0] - S[0], wy = Wp[1] - S[1], wz = Wp[2] - S[2];
+        double nw = sqrt(wx * wx + wy * wy + wz * wz);
+        double ux = wx / nw, uy = wy / nw, uz = wz / nw;
+        double dx = E[0] - S[0], dy = E[1] - S[1], dz = E[2] - S[2];
+        double du = dx * ux + dy * uy + dz * uz;
+        double ax = dx - du * ux, ay = dy - du * uy, az = dz - du * uz;
+        double vu = vx * ux + vy * uy + vz * uz;
+        double rx = vx - vu * ux, ry = vy - vu * uy, rz = vz - vu * uz;
+        double na2 = ax * ax + ay * ay + az * az, nr2 = rx * rx + ry * ry + rz * rz;
+        na = sqrt(na2);
+        nrr = sqrt(nr2);
+        if (!(na >= self->min_elbow_offset) || !(nrr >= self->min_reference_offset) || na2 < 1e-18 || nr2 < 1e-18)
+            return PyLong_FromLong(ELBOW_UNHEALTHY);
+        double cx = ry * az - rz * ay, cy = rz * ax - rx * az, cz = rx * ay - ry * ax;
+        psi = atan2(ux * cx + uy * cy + uz * cz, rx * ax + ry * ay + rz * az);
+        double c[3] = {(uy * az - uz * ay) / na2, (uz * ax - ux * az) / na2, (ux * ay - uy * ax) / na2};
+        double k_ref = vu / (nr2 * nw), k_e = du / nw;
+        double g[3] = {-k_e * c[0] + k_ref * (uy * rz - uz * ry), -k_e * c[1] + k_ref * (uz * rx - ux * rz),
+                       -k_e * c[2] + k_ref * (ux * ry - uy * rx)};
+        const double *pts[3] = {S, E, Wp};
+        double coef[3][3];
+        for (int k = 0; k < 3; k++) {
+            coef[0][k] = -(c[k] + g[k]);
+            coef[1][k] = c[k];
+            coef[2][k] = g[k];
+        }
+        for (int col = 0; col < n; col++) {
+            double s = 0.0;
+            for (int b = 0; b < 3; b++) {
+                if (col >= self->elbow[b])        /* joint id j moves with columns 0 .. j-1 */
+                    continue;
+                double lin[3], ang[3], pxw[3];
+                for (int k = 0; k < 3; k++) {
+                    lin[k] = at2(&P[P_DATA_J], k, col);
+                    ang[k] = at2(&P[P_DATA_J], 3 + k, col);
+                }
+                cross(pts[b], ang, pxw);
+                for (int k = 0; k < 3; k++)
+                    s += coef[b][k] * (lin[k] - pxw[k]);
+            }
+            je[col] = s;
+        }
+        double d = elbow_target - psi;
+        e_psi = atan2(sin(d), cos(d));
+    }
+
+    /* --- the law (laws.py), wrench = Kp e */
+    double Kp[36], w[6], g[NMAX], fbk[NMAX], Mm[NMAX * NMAX];
+    load2(&A[A_KP], Kp, 6, 6);
+    for (int i = 0; i < 6; i++) {
+        double s = 0.0;
+        for (int k = 0; k < 6; k++)
+            s += Kp[i * 6 + k] * e[k];
+        w[i] = s;
+    }
+    for (int i = 0; i < n; i++)
+        g[i] = at1(&P[P_G], i);
+    int needs_M = law == 2 || law == 8 || law == 11;
+    if (needs_M)
+        for (int i = 0; i < n; i++)
+            for (int j = i; j < n; j++)
+                Mm[i * n + j] = Mm[j * n + i] = at2(&P[P_M], i, j);   /* CRBA fills the upper triangle */
+    double Bnew[NMAX * NMAX];
+    int kv_law = law == 6 || law == 7;
+    for (int c = 0; c < n; c++) {              /* J^T w, the common first term */
+        double s = 0.0;
+        for (int k = 0; k < 6; k++)
+            s += Je[k * n + c] * w[k];
+        fbk[c] = s;
+    }
+    if (law == 7) {
+        double jq = 0.0;
+        for (int i = 0; i < n; i++)
+            jq += je[i] * v[i];
+        double f = ks * e_psi - kd * jq;
+        for (int i = 0; i < n; i++)
+            fbk[i] += je[i] * f;
+    } else if (law == 9) {
+        double Kcd[36], Jq[6], f[6];
+        load2(&A[A_KCD], Kcd, 6, 6);
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int c = 0; c < n; c++)
+                s += Je[k * n + c] * v[c];
+            Jq[k] = s;
+        }
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int j = 0; j < 6; j++)
+                s += Kcd[k * 6 + j] * Jq[j];
+            f[k] = w[k] - s;
+        }
+        for (int c = 0; c < n; c++) {
+            double s = 0.0;
+            for (int k = 0; k < 6; k++)
+                s += Je[k * n + c] * f[k];
+            fbk[c] = s;
+        }
+    } else if (law == 11) {
+        const double *B;
+        if (recompute_B) {
+            double K[NMAX * NMAX], KJ[6 * NMAX];
+            for (int k = 0; k < 6; k++)
+                for (int c = 0; c < n; c++) {
+                    double s = 0.0;
+                    for (int j = 0; j < 6; j++)
+                        s += Kp[k * 6 + j] * Je[j * n + c];
+                    KJ[k * n + c] = s;
+                }
+            for (int i = 0; i < n; i++)
+                for (int j = 0; j < n; j++) {
+                    double s = 0.0;
+                    for (int k = 0; k < 6; k++)
+                        s += Je[k * n + i] * KJ[k * n + j];
+                    if (self->elbow[0] > 0)
+                        s += ks * je[i] * je[j];
+                    K[i * n + j] = s;
+                }
+            for (int i = 0; i < n; i++)
+                for (int j = i + 1; j < n; j++) {
+                    double m = 0.5 * (K[i * n + j] + K[j * n + i]);
+                    K[i * n + j] = K[j * n + i] = m;
+                }
+            if (dynamic_damping(Mm, K, zeta, self->null_mode_omega2, Bnew, n))
+                return PyLong_FromLong(NOT_POSDEF);
+            B = Bnew;
+        } else {
+            load2(&A[A_BIN], Bnew, n, n);
+            B = Bnew;
+        }
+        if (self->elbow[0] > 0)
+            for (int i = 0; i < n; i++)
+                fbk[i] += je[i] * (ks * e_psi);
+        for (int i = 0; i < n; i++) {
+            double s = 0.0;
+            for (int j = 0; j < n; j++)
+                s += B[i * n + j] * v[j];
+            fbk[i] -= s;
+        }
+    } else if (law == 8) {
+        double L[NMAX * NMAX], X[NMAX * 6], A6[36], L6[36], Kop[36], Jq[6], f[6];
+        if (cholesky(Mm, L, n))
+            return PyLong_FromLong(NOT_POSDEF);
+        for (int k = 0; k < 6; k++) {          /* column k of X = M^-1 J^T */
+            double col[NMAX];
+            for (int c = 0; c < n; c++)
+                col[c] = Je[k * n + c];
+            chol_solve(L, col, n);
+            for (int c = 0; c < n; c++)
+                X[c * 6 + k] = col[c];
+        }
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < 6; j++) {
+                double s = 0.0;
+                for (int c = 0; c < n; c++)
+                    s += Je[i * n + c] * X[c * 6 + j];
+                A6[i * 6 + j] = s;
+            }
+        for (int i = 0; i < 6; i++)
+            for (int j = i + 1; j < 6; j++) {
+                double m = 0.5 * (A6[i * 6 + j] + A6[j * 6 + i]);
+                A6[i * 6 + j] = A6[j * 6 + i] = m;
+            }
+        if (cholesky(A6, L6, 6))
+            return PyLong_FromLong(NOT_POSDEF);
+        load2(&A[A_KOP], Kop, 6, 6);
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int c = 0; c < n; c++)
+                s += Je[k * n + c] * v[c];
+            Jq[k] = s;
+        }
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int j = 0; j < 6; j++)
+                s += Kop[k * 6 + j] * Jq[j];
+            f[k] = w[k] - s;
+        }
+        chol_solve(L6, f, 6);
+        double tn[NMAX];
+        if (n > 6) {
+            double y[6];
+            for (int i = 0; i < n; i++)
+                tn[i] = -at1(&A[A_KV], i) * v[i];
+            for (int k = 0; k < 6; k++) {
+                double s = 0.0;
+                for (int c = 0; c < n; c++)
+                    s += X[c * 6 + k] * tn[c];
+                y[k] = s;
+            }
+            chol_solve(L6, y, 6);
+            for (int k = 0; k < 6; k++)
+                f[k] -= y[k];
+        }
+        for (int c = 0; c < n; c++) {
+            double s = 0.0;
+            for (int k = 0; k < 6; k++)
+                s += Je[k * n + c] * f[k];
+            fbk[c] = s + (n > 6 ? tn[c] : 0.0) + at1(&P[P_NLE], c) - g[c];
+        }
+    } else if (law == 2) {
+        double dq[NMAX], x6[6], y6[6];
+        for (int i = 0; i < n; i++)
+            dq[i] = at1(&A[A_QD], i) - q[i];
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int c = 0; c < n; c++)
+                s += Je[k * n + c] * dq[c];
+            x6[k] = s;
+        }
+        for (int k = 0; k < 6; k++) {
+            double s = 0.0;
+            for (int j = 0; j < 6; j++)
+                s += Kp[k * 6 + j] * x6[j];
+            y6[k] = s;
+        }
+        for (int c = 0; c < n; c++) {
+            double s = 0.0, mq = 0.0;
+            for (int k = 0; k < 6; k++)
+                s += Je[k * n + c] * y6[k];
+            for (int j = 0; j < n; j++)
+                mq += Mm[c * n + j] * v[j];
+            fbk[c] = s - jsd * mq;
+        }
+    } else if (law != 6) {
+        PyErr_Format(PyExc_ValueError, "cycle: unknown law %ld", law);
+        return NULL;
+    }
+
+    /* --- gravity and friction compensation (StiffnessLaw.torque) */
+    double raw[NMAX];
+    for (int i = 0; i < n; i++) {
+        double x = fbk[i];
+        if (kv_law)
+            x -= at1(&A[A_KV], i) * v[i];
+        x += g[i];
+        if (self->friction == 1)
+            x += self->fc[i] * tanh(v[i] / self->vs) + self->fb[i] * v[i];
+        else if (self->friction == 2)
+            x += self->fa[i] / (1.0 + exp(-self->fb[i] * (v[i] + self->fc[i]))) - self->fd[i];
+        if (!isfinite(x))
+            return PyLong_FromLong(NOT_FINITE);
+        raw[i] = x;
+    }
+
+    /* --- success: publish the cycle's quantities (state changes only from here on) */
+    Arg *Pw = self->p;
+    for (int k = 0; k < 6; k++)
+        *ptr1(&Pw[P_WRENCH], k) = w[k];
+    for (int k = 0; k < 3; k++) {
+        *ptr1(&Pw[P_P], k) = p[k];
+        for (int j = 0; j < 3; j++)
+            *ptr2(&Pw[P_R], k, j) = R[k * 3 + j];
+    }
+    for (int i = 0; i < n; i++) {
+        *ptr1(&Pw[P_LAST_Q], i) = q[i];
+        *ptr1(&Pw[P_RAW], i) = raw[i];
+    }
+    *ptr1(&Pw[P_ELBOW], 0) = psi;
+    *ptr1(&Pw[P_ELBOW], 1) = na;
+    *ptr1(&Pw[P_ELBOW], 2) = nrr;
+    if (law == 11 && recompute_B)
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                *ptr2(&A[A_BOUT], i, j) = Bnew[i * n + j];
+    if (!limit_now)
+        return Py_BuildValue("ill", clamped, 0L, 0L);
+    PyObject *flags = apply_limits(self, raw, t, &A[A_TLIM], &A[A_RLIM]);
+    if (flags == NULL)
+        return NULL;
+    PyObject *out = Py_BuildValue("iOO", clamped, PyTuple_GET_ITEM(flags, 0), PyTuple_GET_ITEM(flags, 1));
+    Py_DECREF(flags);
+    return out;
+}
+
+static PyObject *Kernel_have_last_raw(Kernel *self, void *closure)
+{
+    return PyBool_FromLong(self->have_last_raw);
+}
+
+static PyMethodDef Kernel_methods[] = {
+    {"cycle", (PyCFunction)(void (*)(void))Kernel_cycle, METH_FASTCALL, "one servo cycle (see servo/kernel.py)"},
+    {"limit", (PyCFunction)(void (*)(void))Kernel_limit, METH_FASTCALL, "rate and torque limits of a raw torque"},
+    {"reset", (PyCFunction)Kernel_reset, METH_NOARGS, "forget the last command"},
+    {NULL, NULL, 0, NULL}};
+
+static PyGetSetDef Kernel_getset[] = {
+    {"have_last_raw", (getter)Kernel_have_last_raw, NULL, "a raw torque was limited before", NULL},
+    {NULL, NULL, NULL, NULL, NULL}};
+
+static PyTypeObject KernelType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "vsa_cubebot_control.servo._servo_kernel.Kernel",
+    .tp_basicsize = sizeof(Kernel),
+    .tp_dealloc = (destructor)Kernel_dealloc,
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "compiled servo cycle over live views of one Pinocchio data object",
+    .tp_methods = Kernel_methods,
+    .tp_getset = Kernel_getset,
+    .tp_init = (initproc)Kernel_init,
+    .tp_new = PyType_GenericNew,
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_servo_kernel",
+                                    "compiled cycle of the Cartesian stiffness servo", -1, NULL, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__servo_kernel(void)
+{
+    if (PyType_Ready(&KernelType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&KernelType);
+    if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
+        Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(m, "ABI", 1) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,225 @@
+"""The compiled servo cycle: :class:`CompiledCycle` drives the C extension ``_servo_kernel``.
+
+``CartesianStiffnessServo(kernel='auto')`` (the default) runs each ordinary cycle as two
+Pinocchio calls (``computeJointJacobians`` or ``computeAllTerms``, then
+``computeGeneralizedGravity``) and one C call that reads Pinocchio's results through live numpy
+views of the servo's ``pin.Data`` and does the rest of the cycle: tool pose and Jacobian, pose
+error (Pinocchio's log3), error clamp, elbow row, the law, gravity and friction compensation, rate
+and torque limits. The same numbers as the pure-Python fast path and the reference path
+(``test/test_servo_fast_path.py``, 1e-12).
+
+Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
+no elbow target yet), a new IK target (law 2), a non-finite, non-physical or stale state, a
+rotation error near pi, an unhealthy elbow parameterisation, a failing law, a non-finite torque.
+The kernel only returns a code for those before it changes any state. In compiled mode every
+command, whichever path computed it, goes through the kernel's rate and torque limits, which hold
+the last command.
+
+Selection: ``kernel='compiled'`` (error if the extension is missing), ``'python'`` (the pure-Python
+fast path), ``'auto'``: compiled if the extension imports, unless the environment variable
+``VSA_CUBEBOT_SERVO_KERNEL=python`` says otherwise. Without a C compiler at install time the
+extension is simply absent (setup.py builds it as optional) and 'auto' means the Python path.
+"""
+
+import os
+from typing import Optional
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InputError
+from .laws import NULL_MODE_OMEGA2
+
+try:
+    from . import _servo_kernel
+    IMPORT_ERROR = ''
+except ImportError as exc:          # not built (no compiler at install time): the pure-Python path
+    _servo_kernel = None
+    IMPORT_ERROR = str(exc)
+
+ENV_VAR = 'VSA_CUBEBOT_SERVO_KERNEL'
+KERNELS = ('auto', 'compiled', 'python')
+#: the kernel's law codes (the paper's equation numbers)
+LAW_CODES = {'joint_stiffness': 2, 'jacobian_transpose': 6, 'augmented_jacobian_transpose': 7,
+             'operational_space': 8, 'cartesian_damping': 9, 'dynamic_damping': 11}
+
+
+def available() -> bool:
+    """True if the compiled extension imports."""
+    return _servo_kernel is not None
+
+
+def wanted(kernel: str) -> bool:
+    """Whether ``kernel`` ('auto', 'compiled', 'python') selects the compiled cycle; raises InputError for
+    an unknown name or for 'compiled' without the extension."""
+    if kernel not in KERNELS:
+        raise InputError('kernel', kernel, 'one of ' + ', '.join(KERNELS))
+    if kernel == 'auto':
+        env = os.environ.get(ENV_VAR, 'auto').strip().lower() or 'auto'
+        if env not in KERNELS:
+            raise InputError(ENV_VAR, env, 'one of ' + ', '.join(KERNELS))
+        kernel = env
+    if kernel == 'compiled' and _servo_kernel is None:
+        raise InputError('kernel', kernel, 'an installed compiled servo kernel',
+                         f'vsa_cubebot_control.servo._servo_kernel does not import ({IMPORT_ERROR}); '
+                         'rebuild with a C compiler (make setup) or use kernel python')
+    return kernel != 'python' and _servo_kernel is not None
+
+
+def _is_chain(model) -> bool:
+    """Joint j (1-based) has velocity index j - 1 and is moved by joints 1 .. j (what the kernel assumes)."""
+    return all(model.joints[j].idx_v == j - 1 and list(model.supports[j]) == list(range(j + 1))
+               for j in range(1, model.njoints))
+
+
+def _parent_joint(frame) -> int:
+    return int(frame.parentJoint if hasattr(frame, 'parentJoint') else frame.parent)
+
+
+class CompiledCycle:
+    """One servo's compiled cycle (its Pinocchio data, buffers and the C kernel's limit state)."""
+
+    def __init__(self, servo, friction_terms):
+        robot, kin = servo.robot, servo.kin
+        model, data = robot.model, kin.data
+        n = servo.n
+        if friction_terms is None:
+            kind, fa, fb, fc, fd, vs = 0, [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n, 1.0
+        elif friction_terms[0] == 'viscous_coulomb':
+            _, b, c, vs = friction_terms
+            kind, fa, fb, fc, fd = 1, [0.0] * n, b, c, [0.0] * n
+        else:                                   # 'sigmoid'
+            _, p1, p2, p3, rest = friction_terms
+            kind, fa, fb, fc, fd, vs = 2, p1, p2, p3, rest, 1.0
+        frame = model.frames[robot.tip_frame_id]
+        par = _parent_joint(frame)
+        elbow = tuple(int(j) for j in robot.elbow_joints) if servo.elbow is not None else (0, 0, 0)
+        oMi = data.oMi
+        self.servo = servo
+        self._data = data                       # the views below point into it
+        self._tau, self._raw = np.zeros(n), np.zeros(n)
+        self._last_q, self._last_raw = np.zeros(n), np.zeros(n)
+        self._p, self._R = np.zeros(3), np.eye(3)
+        self._elbow_out = np.zeros(3)
+        self._B = np.zeros((n, n))
+        zero3 = np.zeros(3)
+        points = [oMi[j].translation if j else zero3 for j in elbow]
+        views = (data.J, oMi[par].rotation, oMi[par].translation, data.g, data.M, data.nle, *points, self._tau,
+                 servo.wrench, self._p, self._R, self._last_q, self._last_raw, self._raw, self._elbow_out)
+        placement = frame.placement
+        el = servo.elbow
+        self._k = _servo_kernel.Kernel(
+            n, par, elbow, np.array(placement.rotation), np.array(placement.translation),
+            np.array(el.v_ref if el is not None else (0.0, 0.0, 1.0)),
+            float(el.min_elbow_offset) if el is not None else 0.0,
+            float(el.min_reference_offset) if el is not None else 0.0,
+            float(NULL_MODE_OMEGA2), kind, np.array(fa, float), np.array(fb, float), np.array(fc, float),
+            np.array(fd, float), float(vs), views)
+        self._model = model
+        self._n = n
+        self._shape = (n,)
+        self._bits = [1 << i for i in range(n)]
+        self.cycles = 0                         # cycles the kernel computed (the others: the Python path)
+
+    @staticmethod
+    def applicable(servo, friction_terms) -> bool:
+        """The kernel covers this servo: a chain of 1-DOF joints, a friction model it knows."""
+        return (friction_terms is None or friction_terms[0] in ('viscous_coulomb', 'sigmoid')) \
+            and _is_chain(servo.robot.model) and servo.n <= 7
+
+    def _flags(self, mask: int) -> np.ndarray:
+        if not mask:
+            return self.servo._no_flags
+        return np.array([bool(mask & b) for b in self._bits])
+
+    def step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
+        """The command of an ordinary cycle, or None: the caller runs the Python path (see the module doc)."""
+        s = self.servo
+        if (q.__class__ is not np.ndarray or qdot.__class__ is not np.ndarray or q.shape != self._shape
+                or qdot.shape != self._shape or q.dtype != np.float64 or qdot.dtype != np.float64):
+            return None
+        if received_time is not None and not (t - received_time <= s.stale_timeout):
+            return None
+        if state_time is not None and not (-s.max_future_stamp <= t - state_time <= s.stale_timeout):
+            return None
+        law = s.law
+        if s.p_d is None or (s.elbow is not None and s.elbow_target is None) or s.check_conditioning:
+            return None
+        code = LAW_CODES[law.name]
+        q_d = None
+        if code == 2:
+            if s._ik_version != s._target_version or s._q_d is None:
+                return None
+            q_d = s._q_d
+        model, data = self._model, self._data
+        if law.needs_inertia or law.needs_nle:
+            pin.computeAllTerms(model, data, q, qdot)
+        else:
+            pin.computeJointJacobians(model, data, q)
+        pin.computeGeneralizedGravity(model, data, q)
+        count, recompute, B_in = 0, False, None
+        if code == 11:
+            count = getattr(law, '_count', 0) + 1
+            recompute = law.B is None or count >= law.update_every
+            B_in = None if recompute else law.B
+        blend = s._switch_pending or s._blend_offset is not None
+        g, lim, kin = s.gains, s.limits, s.kin
+        target = s.elbow_target
+        r = self._k.cycle(code, q, qdot, t, g.Kp, g.kv, g.operational_damping, g.cartesian_damping, lim.torque,
+                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, s.p_d, s.R_d,
+                          s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
+                          g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
+                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend)
+        if r.__class__ is int:
+            return None
+        clamped, sat, rate = r
+        if code == 11:
+            law._count = 0 if recompute else count
+            if recompute:
+                law.B = self._B
+        self.cycles += 1
+        st = s.status
+        st.time = t
+        st.mode, st.reason = 'servo', ''
+        st.error_clamped = bool(clamped)
+        if law.needs_elbow and s.elbow is not None:
+            es = s.elbow.status
+            _, es.elbow_offset, es.reference_offset = self._elbow_out.tolist()
+            es.ok, es.reason = True, ''
+            st.self_motion = es
+        s._last_q = self._last_q
+        kin.p, kin.R = self._p, self._R
+        if blend:
+            return self._limit(s._blend_fast(self._raw.copy(), t), t)
+        st.blending = False
+        st.saturated = self._flags(sat) if sat else s._no_flags
+        st.rate_limited = self._flags(rate) if rate else s._no_flags
+        s._last_raw = self._last_raw
+        s._last_t = t
+        s.tau = self._tau
+        return self._tau.copy()
+
+    def _limit(self, raw: np.ndarray, t: float) -> np.ndarray:
+        """Rate and torque limits of a raw torque through the kernel (its state holds the last command)."""
+        s = self.servo
+        lim = s.limits
+        sat, rate = self._k.limit(raw, t, lim.torque, lim.torque_rate)
+        st = s.status
+        st.saturated = self._flags(sat)
+        st.rate_limited = self._flags(rate)
+        s._last_raw = self._last_raw
+        s._last_t = t
+        s.tau = self._tau
+        return self._tau.copy()
+
+    limit = _limit
+
+
+def compiled_cycle(servo, kernel: str, friction_terms) -> Optional[CompiledCycle]:
+    """The servo's :class:`CompiledCycle` if ``kernel`` selects it and it covers the servo, else None."""
+    if not wanted(kernel) or not CompiledCycle.applicable(servo, friction_terms):
+        if kernel == 'compiled' and _servo_kernel is not None:
+            raise InputError('kernel', kernel, 'a servo the compiled kernel covers',
+                             'a chain of 1-DOF joints and a viscous/Coulomb or sigmoid friction model')
+        return None
+    return CompiledCycle(servo, friction_terms)
