@@ -3,7 +3,8 @@
 Run: ``PYTHONPATH=. /work/venv/bin/python bench/bench_servo.py [--cycles N]``. For every law the
 full ``CartesianStiffnessServo.step`` (guards, error, law, limits) is timed per cycle (median and
 p99), next to the bare Pinocchio calls it needs (kinematics + Jacobian + gravity, plus inertia /
-nonlinear terms for laws that use M), interleaved cycle by cycle in the same run. Goal (issue 13):
+nonlinear terms for laws that use M), interleaved cycle by cycle in the same run, for the compiled
+cycle (the default where the C kernel is built) and the pure-Python fast path. Goal (issue 13):
 median <= 5x the bare kernels for every law (a ratio: it holds on any machine); the absolute goals of
 issue 6 (median under 50 us for (6), 100 us for (11)) are printed for the record. ``--reference`` also
 times the plain reference path (``fast=False``). The paper needed 50-60 ms for B alone.
@@ -20,6 +21,7 @@ import pinocchio as pin
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from vsa_cubebot_control.arm_setup import load_arm  # noqa: E402
+from vsa_cubebot_control.servo import kernel as kernel_module  # noqa: E402
 from vsa_cubebot_control.servo.laws import LAWS  # noqa: E402
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo  # noqa: E402
 
@@ -70,11 +72,16 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cycles', type=int, default=3000)
     parser.add_argument('--reference', action='store_true', help='time the plain reference path (fast=False) too')
+    parser.add_argument('--no-python', action='store_true', help='skip the pure-Python fast path (kernel=python)')
     args = parser.parse_args(argv)
-    paths = (True, False) if args.reference else (True,)
+    default = CartesianStiffnessServo(load_arm('k1607').robot).kernel      # what a node runs here
+    paths = [default] + ([] if args.no_python or default == 'python' else ['python']) + \
+        (['reference'] if args.reference else [])
+    if default != 'compiled':
+        print(f'(the compiled kernel is not used here: {kernel_module.IMPORT_ERROR or kernel_module.ENV_VAR + " says python"})')
     print(f'servo cycle time, {args.cycles} cycles per entry, times in microseconds (one run, shared machine); '
           f'each law interleaved cycle by cycle with the bare Pinocchio kernels it needs')
-    print(f'{"arm":6} {"law":34} {"path":5} {"median":>7} {"p99":>7} {"bare med":>8} {"ratio":>6} '
+    print(f'{"arm":6} {"law":34} {"path":9} {"median":>7} {"p99":>7} {"bare med":>8} {"ratio":>6} '
           f'{"goal":>5} {"met":>4} {"abs goal":>8} {"med/abs":>7}')
     verdicts = []
     for arm_name in ('k1607', 'panda'):
@@ -84,10 +91,12 @@ def main(argv=None) -> int:
         vs = np.gradient(qs, axis=0) * 100.0
         entries = [(name, cls, 1) for name, cls in LAWS.items()] + [('dynamic_damping', LAWS['dynamic_damping'], 7)]
         for name, cls, every in entries:
-            for fast in paths:
+            for path in paths:
+                fast = path != 'reference'
                 servo = CartesianStiffnessServo(setup.robot, algorithm=name, stiffness=[5000] * 3 + [500] * 3,
                                                 joint_damping=setup.joint_damping, friction=setup.compensation,
-                                                torque_limit=[1e5] * 7, fast=fast)
+                                                torque_limit=[1e5] * 7, fast=fast,
+                                                kernel=path if fast else 'auto')
                 if every > 1:
                     servo.set_damping_update_cycles(every)
                 servo.kin.update(q0)
@@ -103,17 +112,20 @@ def main(argv=None) -> int:
                 goal = GOALS_US.get(name) if every == 1 else None
                 label = name + ' (' + cls.equation + ')' + (f' B/{every}' if every > 1 else '')
                 met = 'yes' if ratio <= GOAL_RATIO else 'NO'
-                if fast:
+                if path == default:
                     verdicts.append(f'{arm_name} {label}: {ratio:.2f} (goal <= {GOAL_RATIO:.0f}) {met}')
-                print(f'{arm_name:6} {label:34} {"fast" if fast else "ref":5} {med:7.1f} {p99:7.1f} {ref:8.1f} '
-                      f'{ratio:6.2f} {"<=" + format(GOAL_RATIO, ".0f"):>5} {met if fast else "":>4} '
+                print(f'{arm_name:6} {label:34} {path:9} {med:7.1f} {p99:7.1f} {ref:8.1f} '
+                      f'{ratio:6.2f} {"<=" + format(GOAL_RATIO, ".0f"):>5} {met if path == default else "":>4} '
                       f'{format(goal, ".0f") if goal else "-":>8} {format(med / goal, ".2f") if goal else "-":>7}',
                       flush=True)
     print('bare: computeJointJacobians + updateFramePlacement + getFrameJacobian + computeGeneralizedGravity '
           '(laws without M); the same with computeAllTerms for computeJointJacobians (laws with M)')
     print('B/7: B of (11) recomputed every 7th cycle (~53 ms at 133 Hz, the paper\'s update interval)')
     print('paper: B of (11) alone took 50-60 ms per update on the 1990 NIST testbed')
-    print('acceptance (issue 13): law cycle median <= 5x the bare Pinocchio kernels, every law, both arms (fast path):')
+    print('paths: compiled = the C kernel (servo/kernel.py, the default where built), python = the pure-Python fast '
+          'path (kernel=python), reference = fast=False (the test oracle)')
+    print(f'acceptance (issue 13): law cycle median <= 5x the bare Pinocchio kernels, every law, both arms '
+          f'({default} path, what the node runs):')
     for line in verdicts:
         print('  ' + line)
     return 0

@@ -273,6 +273,17 @@ def print_breakdown(runs: list, mode: str) -> None:
     print(f'{"cycle total":24s} {np.median(total):8.1f} {total.mean():8.1f} {np.percentile(total, 99):8.1f}')
     print(f'(the timers themselves: {hooks.mean():.0f} per cycle x ~{hook_us:.2f} us = ~{hooks.mean() * hook_us:.1f} us '
           f'of the total, spread over the stages; receive+deserialise starts at the take, after the wake-up)')
+    if all('gc_ns' in r['profile'] for r in runs):
+        gen = np.concatenate([r['profile']['gc_generation'] for r in runs])
+        ns = np.concatenate([r['profile']['gc_ns'] for r in runs]) * 1e-3
+        inside = np.concatenate([r['profile']['gc_in_cycle'] for r in runs])
+        parts = []
+        for g in range(3):
+            sel = gen == g
+            if sel.any():
+                parts.append(f'gen {g}: {int(sel.sum())} ({int((sel & inside).sum())} inside a cycle), median '
+                             f'{np.median(ns[sel]):.0f} us, max {ns[sel].max():.0f} us')
+        print('garbage collections in the node over the whole run (start-up included): ' + ('; '.join(parts) or 'none'))
 
 
 def main() -> int:

@@ -8,13 +8,15 @@ taken out of its caller's)::
 
 Stages: receive+deserialise (the joint-state subscription's take + decode, up to the callback),
 joint-name mapping, kinematics+dynamics (Pinocchio and the tool/elbow quantities), law (pose
-error, the law's torque and the servo's glue around it: frames, elbow target, blending),
+error, the law's torque and the servo's glue around it: frames, elbow target, blending; with the
+compiled cycle of servo/kernel.py: its one C call, which also applies the limits),
 limits+checks (the rest of ``servo.step``: input guards, error clamp, rate and torque limits), serialise (command message + CDR), write (the DDS write call), other
 (callback glue, counters, feedback topics, diagnostics). One cycle = one dispatch of the joint-state
 subscription that ran the callback. At shutdown the per-cycle stage times (ns) go to ``F.npz``.
 Each timer costs ~0.3-1 us itself; the bench reports that overhead next to the breakdown.
 """
 
+import gc
 import os
 import sys
 import time
@@ -25,6 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from vsa_cubebot_control.nodes import cartesian_stiffness_servo as node_module  # noqa: E402
 from vsa_cubebot_control.output_files import atomic_output  # noqa: E402
+from vsa_cubebot_control.servo import kernel as kernel_module  # noqa: E402
 from vsa_cubebot_control.servo import servo as servo_module  # noqa: E402
 from vsa_cubebot_control.transport import run_node  # noqa: E402
 
@@ -87,9 +90,40 @@ class StageProfiler:
             self._acc[i] = 0
 
 
+class GcPauses:
+    """Every garbage collection in the node (gc.callbacks): generation, duration (ns), inside a cycle or not."""
+
+    def __init__(self, prof: 'StageProfiler') -> None:
+        self.prof = prof
+        self.gen = np.zeros(CAPACITY, dtype=np.int8)
+        self.ns = np.zeros(CAPACITY, dtype=np.int64)
+        self.in_cycle = np.zeros(CAPACITY, dtype=bool)
+        self.count = 0
+        self._start = 0
+        gc.callbacks.append(self._callback)
+
+    def _callback(self, phase: str, info: dict) -> None:
+        if phase == 'start':
+            self._start = time.perf_counter_ns()
+        elif self.count < CAPACITY:
+            self.gen[self.count] = info['generation']
+            self.ns[self.count] = time.perf_counter_ns() - self._start
+            self.in_cycle[self.count] = bool(self.prof._stack)
+            self.count += 1
+
+
+class _KernelTimers:
+    """The compiled kernel's two methods as plain attributes (so that they can be wrapped)."""
+
+    def __init__(self, kernel) -> None:
+        self.cycle = kernel.cycle
+        self.limit = kernel.limit
+
+
 def profiled_node(path: str):
     """A node factory: the servo node with :class:`StageProfiler` timers on its cycle."""
     prof = StageProfiler()
+    pauses = GcPauses(prof)
 
     def factory(transport):
         node = node_module.CartesianStiffnessServoNode(transport)
@@ -113,6 +147,17 @@ def profiled_node(path: str):
         if srv.elbow is not None:
             prof.wrap(srv.elbow, 'evaluate', 'kinematics+dynamics')
         prof.wrap(servo_module, 'pose_error', 'law')
+        compiled = getattr(srv, '_compiled', None)
+        if compiled is not None:
+            # the compiled cycle (servo/kernel.py): its Pinocchio calls are kinematics+dynamics, the C call
+            # (pose error, law, compensation, limits) is law, the kernel's limit after a Python-path cycle
+            # is limits+checks; the C object takes no attributes, so a Python stand-in holds the timers
+            proxy = _KernelTimers(compiled._k)
+            prof.wrap(proxy, 'cycle', 'law')
+            prof.wrap(proxy, 'limit', 'limits+checks')
+            compiled._k = proxy
+            for fn in ('computeAllTerms', 'computeJointJacobians', 'computeGeneralizedGravity'):
+                prof.wrap(kernel_module.pin, fn, 'kinematics+dynamics')
         for name in servo_module.LAWS:
             try:
                 law = srv._get_law(name)
@@ -132,7 +177,9 @@ def profiled_node(path: str):
             def write(tmp):
                 with open(tmp, 'wb') as fh:
                     np.savez(fh, times_ns=prof.times[:prof.cycles].copy(), hooks=prof.hooks[:prof.cycles].copy(),
-                             stages=np.array(STAGES), hook_cost_ns=hook_cost_ns())
+                             stages=np.array(STAGES), hook_cost_ns=hook_cost_ns(),
+                             gc_generation=pauses.gen[:pauses.count].copy(), gc_ns=pauses.ns[:pauses.count].copy(),
+                             gc_in_cycle=pauses.in_cycle[:pauses.count].copy())
             atomic_output(os.path.abspath(path), write)
         node.close = close
         return node

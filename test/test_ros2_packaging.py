@@ -93,6 +93,8 @@ def test_colcon_installs_executables_config_launch_and_docs(ros2_overlay):
     assert setup_py_nodes() <= {p.name for p in lib.iterdir() if os.access(p, os.X_OK)}
     log = ros2_overlay['VSA_OVERLAY_BUILD_LOG']
     assert 'Unknown distribution option' not in log, log[-2000:]     # e.g. the removed tests_require
+    # colcon compiled the servo's C kernel (setup.py's optional extension) into the installed package
+    assert list(root.parent.parent.glob(f'lib/python3*/site-packages/{PKG}/servo/_servo_kernel*.so')), log[-2000:]
 
 
 def test_ros2_pkg_executables_lists_every_node(ros2_overlay):
@@ -119,6 +121,8 @@ def test_ros2_run_starts_every_node_with_its_installed_parameter_file(ros2_overl
         assert code == 0, f'{node}: exit {code}\n{out[-3000:]}'
         assert 'started on the ros transport' in out, f'{node}: {out[-2000:]}'   # auto = rclpy under ros2 run
         assert 'Traceback' not in out, f'{node}: {out[-3000:]}'
+    servo_out = results['cartesian_stiffness_servo'][1]
+    assert 'servo cycle: compiled' in servo_out, servo_out[-2000:]     # the installed kernel is the one used
 
 
 class _Probe:

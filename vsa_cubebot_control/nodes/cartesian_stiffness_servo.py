@@ -153,6 +153,7 @@ class CartesianStiffnessServoNode:
                                              blend_time=blend, fallback_damping=setup.joint_damping)
         for name in CORE_PARAMETERS:
             self._apply(name, values[name])
+        transport.logger.info(f'servo cycle: {self.servo.kernel}')   # compiled / python (servo/kernel.py)
         self._lock = threading.Lock()
         transport.add_on_set_parameters_callback(self._on_set_parameters)
 
