@@ -180,3 +180,37 @@ def test_unencodable_values_raise_like_cyclonedds():
         msg.serialize()
     with pytest.raises(type(theirs.value)):
         fc.encode_joint_state(msg)
+
+
+_KEY_VALUES = st.lists(st.builds(m.KeyValue, key=_TEXT, value=_TEXT), max_size=4)
+DIAGNOSTICS = st.builds(m.DiagnosticArray, header=st.builds(m.Header, stamp=_TIME, frame_id=_TEXT), status=st.lists(
+    st.builds(m.DiagnosticStatus, level=st.integers(0, 127),   # rosbags packs `byte` signed name=_TEXT, message=_TEXT, hardware_id=_TEXT,
+              values=_KEY_VALUES), max_size=3))
+
+
+def _rosbags_diagnostics(msg):
+    types = TS.types
+    header = types['std_msgs/msg/Header'](stamp=types['builtin_interfaces/msg/Time'](
+        sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec), frame_id=msg.header.frame_id)
+    status = [types['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=s.level, name=s.name, message=s.message, hardware_id=s.hardware_id,
+        values=[types['diagnostic_msgs/msg/KeyValue'](key=kv.key, value=kv.value) for kv in s.values])
+        for s in msg.status]
+    return types['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=status)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(msg=DIAGNOSTICS)
+def test_diagnostics_bytes_equal_cyclonedds_and_rosbags(msg):
+    ours = fc.ENCODERS[m.DiagnosticArray](msg)
+    assert ours == msg.serialize()
+    assert ours == bytes(TS.serialize_cdr(_rosbags_diagnostics(msg), 'diagnostic_msgs/msg/DiagnosticArray'))
+
+
+def test_diagnostics_out_of_range_level_goes_to_the_generic_encoder():
+    msg = m.DiagnosticArray(status=[m.DiagnosticStatus(level=-3)])    # not an octet
+    with pytest.raises(Exception) as ours:
+        fc.encode_diagnostic_array(msg)
+    with pytest.raises(Exception) as generic:
+        msg.serialize()
+    assert type(ours.value) is type(generic.value)

@@ -1,5 +1,6 @@
 """Fixed-layout XCDR1 codec for the messages of the 1 kHz servo loop: JointState and Float64MultiArray
-(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics).
+(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics), DiagnosticArray
+(encode: the 1 kHz nodes' diagnostics).
 
 cyclonedds-python (de)serialises through its generic IDL machinery: ~35 us to decode a 7-joint
 ``sensor_msgs/JointState`` and ~15 us to encode a ``std_msgs/Float64MultiArray`` on this team's
@@ -17,11 +18,12 @@ agreement with cyclonedds and rosbags is tested on random messages (test/test_tr
 import struct
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from .messages import (Float64MultiArray, Header, JointState, MultiArrayDimension, MultiArrayLayout, PoseStamped,
-                       Time, WrenchStamped)
+from .messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayDimension, MultiArrayLayout,
+                       PoseStamped, Time, WrenchStamped)
 
 _LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
+_U8 = struct.Struct('<B')
 _TIME = struct.Struct('<iI')
 _DIM_TAIL = struct.Struct('<II')
 _ZEROS = bytes(8)
@@ -146,6 +148,43 @@ def encode_wrench_stamped(msg: WrenchStamped) -> bytes:
         return msg.serialize()
 
 
+def encode_diagnostic_array(msg: DiagnosticArray) -> bytes:
+    """XCDR1 bytes of a DiagnosticArray, identical to ``msg.serialize()`` (the 1 kHz nodes publish one
+    at 10 Hz: the generic encoder took ~0.3 ms of the slack between two cycles)."""
+    try:
+        h = msg.header
+        parts = [_LE_HEADER, _TIME.pack(h.stamp.sec, h.stamp.nanosec)]
+        off = 8                                   # payload offset (alignment counts from here)
+
+        def aligned_u32(value: int) -> None:      # a uint32 or a string's length, 4-aligned
+            nonlocal off
+            pad = -off & 3
+            parts.append(_ZEROS[:pad] + _U32.pack(value))
+            off += pad + 4
+
+        def text(value: str) -> None:             # no trailing padding: a byte may follow
+            nonlocal off
+            raw = value.encode('utf-8') + b'\0'
+            aligned_u32(len(raw))
+            parts.append(raw)
+            off += len(raw)
+        text(h.frame_id)
+        aligned_u32(len(msg.status))
+        for status in msg.status:
+            parts.append(_U8.pack(status.level))
+            off += 1
+            text(status.name)
+            text(status.message)
+            text(status.hardware_id)
+            aligned_u32(len(status.values))
+            for kv in status.values:
+                text(kv.key)
+                text(kv.value)
+        return b''.join(parts)
+    except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError):
+        return msg.serialize()
+
+
 class _Malformed(Exception):
     """The buffer is not the plain layout: let the generic decoder handle (and report) it."""
 
@@ -241,6 +280,7 @@ def decode_float64_multi_array(data: bytes) -> Float64MultiArray:
 
 ENCODERS: Dict[type, Callable[[Any], bytes]] = {JointState: encode_joint_state,
                                                  Float64MultiArray: encode_float64_multi_array,
-                                                 PoseStamped: encode_pose_stamped, WrenchStamped: encode_wrench_stamped}
+                                                 PoseStamped: encode_pose_stamped, WrenchStamped: encode_wrench_stamped,
+                                                 DiagnosticArray: encode_diagnostic_array}
 DECODERS: Dict[type, Callable[[bytes], Any]] = {JointState: decode_joint_state,
                                                  Float64MultiArray: decode_float64_multi_array}
