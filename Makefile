@@ -6,7 +6,8 @@ STAMP  := $(VENV)/.installed-stamp
 
 .PHONY: setup demo test bench plan clean
 
-$(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg vsa_cubebot_control/servo/_servo_kernel.c
+$(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg \
+		vsa_cubebot_control/servo/_servo_kernel.c vsa_cubebot_control/sim/_torque_arm_kernel.c
 	@echo "== setting up $(VENV) (first run downloads numpy, scipy, pin, cyclonedds, mcap ...)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel

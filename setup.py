@@ -35,6 +35,9 @@ def _share_tree(folder: str) -> list:
 #: compiler or Python headers the build goes on and the servo runs its pure-Python path.
 SERVO_KERNEL = Extension(f'{PACKAGE}.servo._servo_kernel', [f'{PACKAGE}/servo/_servo_kernel.c'],
                          extra_compile_args=['-O2', '-fno-fast-math'], optional=True)
+#: The simulated arm's compiled physics step (sim/torque_arm.py uses it where built), optional too.
+SIM_KERNEL = Extension(f'{PACKAGE}.sim._torque_arm_kernel', [f'{PACKAGE}/sim/_torque_arm_kernel.c'],
+                       extra_compile_args=['-O2', '-fno-fast-math'], optional=True)
 
 
 setup(
@@ -56,7 +59,7 @@ setup(
                      for line in (HERE / 'requirements.txt').read_text().splitlines()
                      if line.split('#')[0].strip()],
     },
-    ext_modules=[SERVO_KERNEL],
+    ext_modules=[SERVO_KERNEL, SIM_KERNEL],
     zip_safe=False,
     maintainer='vsa_cubebot_control maintainers',
     maintainer_email='maintainers@vsa-cubebot-control.invalid',

@@ -136,7 +136,7 @@ def test_fast_path_is_the_default_and_reference_is_plain():
 
 
 def test_compiled_kernel_is_built():
-    """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_SERVO_KERNEL=python opts out."""
+    """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_KERNEL=python opts out."""
     if os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python':
         pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
     assert kernel_module.available(), kernel_module.IMPORT_ERROR

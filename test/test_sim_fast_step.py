@@ -10,21 +10,27 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from vsa_cubebot_control.arm_setup import load_arm
+from vsa_cubebot_control.sim import torque_arm
 from vsa_cubebot_control.sim.torque_arm import TorqueArmSim
 
 SETUP = load_arm('k1607', armature=True)
+#: the lean step's C arithmetic (sim/_torque_arm_kernel.c) wherever it is built, and its Python twin
+KERNELS = [pytest.param('compiled', marks=pytest.mark.skipif(torque_arm._torque_arm_kernel is None,
+                                                             reason='compiled sim step not built')), 'python']
 
 
+@pytest.mark.parametrize('kernel', KERNELS)
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
-def test_fast_step_equals_reference(seed):
+def test_fast_step_equals_reference(kernel, seed):
     rng = np.random.default_rng(seed)
     robot, plant = SETUP.robot, SETUP.friction
     q0 = SETUP.configurations['figure3'] + rng.uniform(-0.3, 0.3, 7)
     v0 = rng.uniform(-0.05, 0.05, 7) * (rng.random(7) < 0.5)
     offset = rng.uniform(-2, 2, 7)
-    sims = [TorqueArmSim(robot, 0.001, q0=q0, qdot0=v0, friction=plant, torque_offset=offset, fast=f)
+    sims = [TorqueArmSim(robot, 0.001, q0=q0, qdot0=v0, friction=plant, torque_offset=offset, fast=f, kernel=kernel)
             for f in (True, False)]
+    assert sims[0].compiled == (kernel == 'compiled') and not sims[1].compiled
     g = pin.computeGeneralizedGravity(robot.model, robot.new_data(), q0)
     amp = rng.uniform(0, 3, 7) * plant.stiction          # below and above the breakaway levels
     flips = 0
@@ -61,3 +67,21 @@ def test_fast_step_rejects_bad_torque(bad):
     sim = TorqueArmSim(SETUP.robot, 0.001, q0=SETUP.configurations['figure3'], friction=SETUP.friction)
     with pytest.raises(Exception, match='tau'):
         sim.step(bad)
+
+
+def test_compiled_step_is_built_and_selectable(monkeypatch):
+    """make setup / colcon build it; VSA_CUBEBOT_KERNEL=python (or kernel='python') selects the Python step."""
+    if torque_arm.KERNEL_IMPORT_ERROR and __import__('os').environ.get('VSA_CUBEBOT_KERNEL', '') == 'python':
+        pytest.skip('VSA_CUBEBOT_KERNEL=python')
+    assert torque_arm._torque_arm_kernel is not None, torque_arm.KERNEL_IMPORT_ERROR
+    robot, plant = SETUP.robot, SETUP.friction
+    assert TorqueArmSim(robot, 0.001, friction=plant).compiled
+    assert not TorqueArmSim(robot, 0.001, friction=plant, kernel='python').compiled
+    monkeypatch.setenv('VSA_CUBEBOT_KERNEL', 'python')
+    assert not TorqueArmSim(robot, 0.001, friction=plant).compiled
+    monkeypatch.delenv('VSA_CUBEBOT_KERNEL')
+    monkeypatch.setattr(torque_arm, '_torque_arm_kernel', None)        # not built: the Python step, cleanly
+    sim = TorqueArmSim(robot, 0.001, q0=SETUP.configurations['figure3'], friction=plant)
+    assert not sim.compiled
+    sim.step(np.zeros(7))
+    assert np.all(np.isfinite(sim.q))

@@ -17,7 +17,7 @@ the last command.
 
 Selection: ``kernel='compiled'`` (error if the extension is missing), ``'python'`` (the pure-Python
 fast path), ``'auto'``: compiled if the extension imports, unless the environment variable
-``VSA_CUBEBOT_SERVO_KERNEL=python`` says otherwise. Without a C compiler at install time the
+``VSA_CUBEBOT_KERNEL=python`` says otherwise. Without a C compiler at install time the
 extension is simply absent (setup.py builds it as optional) and 'auto' means the Python path.
 """
 
@@ -37,7 +37,7 @@ except ImportError as exc:          # not built (no compiler at install time): t
     _servo_kernel = None
     IMPORT_ERROR = str(exc)
 
-ENV_VAR = 'VSA_CUBEBOT_SERVO_KERNEL'
+ENV_VAR = 'VSA_CUBEBOT_KERNEL'
 KERNELS = ('auto', 'compiled', 'python')
 #: the kernel's law codes (the paper's equation numbers)
 LAW_CODES = {'joint_stiffness': 2, 'jacobian_transpose': 6, 'augmented_jacobian_transpose': 7,
@@ -49,9 +49,10 @@ def available() -> bool:
     return _servo_kernel is not None
 
 
-def wanted(kernel: str) -> bool:
-    """Whether ``kernel`` ('auto', 'compiled', 'python') selects the compiled cycle; raises InputError for
-    an unknown name or for 'compiled' without the extension."""
+def choose(kernel: str, extension, import_error: str, what: str) -> bool:
+    """Whether ``kernel`` ('auto', 'compiled', 'python') selects a compiled ``extension`` (a module or
+    None); 'auto' follows ``VSA_CUBEBOT_KERNEL``. Raises InputError for an unknown name or for
+    'compiled' without the extension (``what`` names it)."""
     if kernel not in KERNELS:
         raise InputError('kernel', kernel, 'one of ' + ', '.join(KERNELS))
     if kernel == 'auto':
@@ -59,11 +60,16 @@ def wanted(kernel: str) -> bool:
         if env not in KERNELS:
             raise InputError(ENV_VAR, env, 'one of ' + ', '.join(KERNELS))
         kernel = env
-    if kernel == 'compiled' and _servo_kernel is None:
-        raise InputError('kernel', kernel, 'an installed compiled servo kernel',
-                         f'vsa_cubebot_control.servo._servo_kernel does not import ({IMPORT_ERROR}); '
-                         'rebuild with a C compiler (make setup) or use kernel python')
-    return kernel != 'python' and _servo_kernel is not None
+    if kernel == 'compiled' and extension is None:
+        raise InputError('kernel', kernel, f'an installed {what}',
+                         f'it does not import ({import_error}); rebuild with a C compiler (make setup) or use '
+                         'kernel python')
+    return kernel != 'python' and extension is not None
+
+
+def wanted(kernel: str) -> bool:
+    """:func:`choose` for the servo's compiled cycle."""
+    return choose(kernel, _servo_kernel, IMPORT_ERROR, 'compiled servo kernel (servo._servo_kernel)')
 
 
 def _is_chain(model) -> bool:

@@ -21,7 +21,15 @@ import pinocchio as pin
 
 from ..errors import InputError
 from ..servo.friction import FrictionModel, SigmoidFriction
+from ..servo.kernel import choose as choose_kernel
 from ..servo.robot_model import RobotModel
+
+try:
+    from . import _torque_arm_kernel
+    KERNEL_IMPORT_ERROR = ''
+except ImportError as exc:          # not built (no compiler at install time): the Python step
+    _torque_arm_kernel = None
+    KERNEL_IMPORT_ERROR = str(exc)
 
 Controller = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -55,7 +63,7 @@ class TorqueArmSim:
 
     def __init__(self, robot: RobotModel, dt: float = 0.001, q0=None, qdot0=None,
                  friction: Union[FrictionModel, SigmoidFriction, None] = None, torque_offset=None,
-                 fast: bool = True):
+                 fast: bool = True, kernel: str = 'auto'):
         if not (0 < dt <= 0.001 + 1e-12):
             raise InputError('dt', dt, 'a physics step in (0, 0.001] s (1 kHz or faster)')
         n = robot.nv
@@ -82,6 +90,9 @@ class TorqueArmSim:
         #: the lean step (same numbers as ``fast=False``, the plain reference :meth:`step`) for the
         #: plain FrictionModel plant without a clamp, the 1 kHz loop's case; anything else: reference
         self.fast = bool(fast)
+        #: the lean step's arithmetic in C (sim/_torque_arm_kernel.c) where built: 'auto', 'compiled', 'python'
+        self.compiled = self.fast and choose_kernel(kernel, _torque_arm_kernel, KERNEL_IMPORT_ERROR,
+                                                    'compiled sim step (sim._torque_arm_kernel)')
         iu = np.triu_indices(n, 1)
         self._upper, self._lower = iu[0] * n + iu[1], iu[1] * n + iu[0]
         self._A = np.zeros((n, n))
@@ -204,6 +215,19 @@ class TorqueArmSim:
                 raise InputError('tau', tau, f'{len(v)} finite joint torques (Nm)')
         self.effort[:] = tau
         pin.computeAllTerms(model, data, q, v)
+        if self.compiled:
+            fr = self.friction
+            q_new, v_new = np.empty(len(v)), np.empty(len(v))
+            try:
+                _torque_arm_kernel.step(data.M, data.nle, q, v, tau, self.torque_offset, fr.viscous, fr.coulomb,
+                                        fr.stiction, fr.stribeck_velocity, dt, self._stuck, self._slide_dir,
+                                        self.friction_torque, q_new, v_new)
+            except ValueError:            # e.g. M + dt D not positive definite: the Python step below
+                pass
+            else:
+                self.qdot, self.q = v_new, q_new
+                self.t += dt
+                return
         A = self._A
         flat = A.reshape(-1)
         flat[:] = data.M.reshape(-1)
