@@ -101,6 +101,35 @@ static void cross(const double *a, const double *b, double *out)
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* y = A^T x for a row-major rows x cols A (x: rows, y: cols). */
+static void mat_t_vec(const double *A, const double *x, double *y, int rows, int cols)
+{
+    for (int c = 0; c < cols; c++) {
+        double s = 0.0;
+        for (int k = 0; k < rows; k++)
+            s += A[k * cols + c] * x[k];
+        y[c] = s;
+    }
+}
+
+/* f = w - K (J v): a Cartesian wrench minus 6x6 damping of the tool velocity J v (J: 6 x n). */
+static void damped_wrench(const double *J, const double *v, const double *K, const double *w, double *f, int n)
+{
+    double Jq[6];
+    for (int k = 0; k < 6; k++) {
+        double s = 0.0;
+        for (int c = 0; c < n; c++)
+            s += J[k * n + c] * v[c];
+        Jq[k] = s;
+    }
+    for (int k = 0; k < 6; k++) {
+        double s = 0.0;
+        for (int j = 0; j < 6; j++)
+            s += K[k * 6 + j] * Jq[j];
+        f[k] = w[k] - s;
+    }
+}
+
 /* Cholesky M = L L^T of an n x n symmetric matrix (row-major, lower triangle used); 0 on success. */
 static int cholesky(const double *M, double *L, int n)
 {
@@ -712,12 +741,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
                 Mm[i * n + j] = Mm[j * n + i] = at2(&P[P_M], i, j);   /* CRBA fills the upper triangle */
     double Bnew[NMAX * NMAX];
     int kv_law = law == 6 || law == 7;
-    for (int c = 0; c < n; c++) {              /* J^T w, the common first term */
-        double s = 0.0;
-        for (int k = 0; k < 6; k++)
-            s += Je[k * n + c] * w[k];
-        fbk[c] = s;
-    }
+    mat_t_vec(Je, w, fbk, 6, n);               /* J^T w, the common first term */
     if (law == 7) {
         double jq = 0.0;
         for (int i = 0; i < n; i++)
@@ -726,26 +750,10 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
         for (int i = 0; i < n; i++)
             fbk[i] += je[i] * f;
     } else if (law == 9) {
-        double Kcd[36], Jq[6], f[6];
+        double Kcd[36], f[6];
         load2(&A[A_KCD], Kcd, 6, 6);
-        for (int k = 0; k < 6; k++) {
-            double s = 0.0;
-            for (int c = 0; c < n; c++)
-                s += Je[k * n + c] * v[c];
-            Jq[k] = s;
-        }
-        for (int k = 0; k < 6; k++) {
-            double s = 0.0;
-            for (int j = 0; j < 6; j++)
-                s += Kcd[k * 6 + j] * Jq[j];
-            f[k] = w[k] - s;
-        }
-        for (int c = 0; c < n; c++) {
-            double s = 0.0;
-            for (int k = 0; k < 6; k++)
-                s += Je[k * n + c] * f[k];
-            fbk[c] = s;
-        }
+        damped_wrench(Je, v, Kcd, w, f, n);
+        mat_t_vec(Je, f, fbk, 6, n);
     } else if (law == 11) {
         const double *B;
         if (recompute_B) {
@@ -788,7 +796,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
             fbk[i] -= s;
         }
     } else if (law == 8) {
-        double L[NMAX * NMAX], X[NMAX * 6], A6[36], L6[36], Kop[36], Jq[6], f[6];
+        double L[NMAX * NMAX], X[NMAX * 6], A6[36], L6[36], Kop[36], f[6];
         if (cholesky(Mm, L, n))
             return PyLong_FromLong(NOT_POSDEF);
         for (int k = 0; k < 6; k++) {          /* column k of X = M^-1 J^T */
@@ -814,18 +822,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
         if (cholesky(A6, L6, 6))
             return PyLong_FromLong(NOT_POSDEF);
         load2(&A[A_KOP], Kop, 6, 6);
-        for (int k = 0; k < 6; k++) {
-            double s = 0.0;
-            for (int c = 0; c < n; c++)
-                s += Je[k * n + c] * v[c];
-            Jq[k] = s;
-        }
-        for (int k = 0; k < 6; k++) {
-            double s = 0.0;
-            for (int j = 0; j < 6; j++)
-                s += Kop[k * 6 + j] * Jq[j];
-            f[k] = w[k] - s;
-        }
+        damped_wrench(Je, v, Kop, w, f, n);
         chol_solve(L6, f, 6);
         double tn[NMAX];
         if (n > 6) {
