@@ -220,6 +220,9 @@ class TorqueArmSimNode:
         # numpy's first percentile call imports and sets up ~6 ms worth of code: do it now, not in the
         # first diagnostics with latency samples (which missed one cycle of every benchmark run)
         np.percentile(np.zeros(2), [50, 99, 100])
+        # the first diagnostics (building and writing a DiagnosticArray for the first time) cost ~1-5 ms
+        # more than the later ones: publish it now, at start-up, not in the 1 kHz loop
+        self.publish_diagnostics()
         freeze_startup_objects()    # no multi-ms full GC pauses in the 1 kHz loop
 
     # ------------------------------------------------------------ parameters
