@@ -305,8 +305,7 @@ def test_parameter_tables_sit_on_the_floor():
 # ---------------------------------------------------------------- who may import whom (one table)
 
 #: Room (folder or floor module of the package) -> the rooms it may import. README's "Layout"
-#: table shows the same (test_readme_layout_table_matches). ``parameter_table`` (one table per
-#: node: name, type, default, range, unit) arrives with the parameter-table branch (issue 12 item 3). Arrows point down: the math cores use
+#: table shows the same (test_readme_layout_table_matches). Arrows point down: the math cores use
 #: only each other and the floor; bags/ is generic; analysis/ and viz/ read bags; nodes/ wire cores
 #: to topics; experiments/ sit on everything but commands/; commands/ may use all.
 FLOOR = ('errors', 'config_files', 'rotations', 'output_files', 'plotting', 'topics', 'parameter_table')
@@ -420,8 +419,8 @@ def test_readme_layout_table_matches():
 
 # ---------------------------------------------------------------- topic names: one source
 
-#: Files still naming topics in literals: being edited on the params branch (issue 12 items 3, 7);
-#: their names move to topics.py when that branch lands.
+#: Files still naming topics in literals: being edited on the lifecycle, smoothing and hot-path
+#: branches; their names move to topics.py when those land.
 TOPIC_LITERALS_PENDING = {'nodes/module_bridge.py', 'nodes/cartesian_stiffness_servo.py'}
 #: ROS 2 conventions that the layers below topics.py implement themselves (bags' replay publishes
 #: /clock, the transports follow it for use_sim_time, the recorder skips /rosout ...).
