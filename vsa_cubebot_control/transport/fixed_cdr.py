@@ -1,7 +1,7 @@
 """Fixed-layout XCDR1 codec for the messages of the 1 kHz servo loop: JointState and Float64MultiArray
-(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics), and the
-visualisation's MarkerArray (encode: ~20 ms per live marker message through the generic code,
-a fraction of a millisecond here).
+(decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics), DiagnosticArray
+(encode: the 1 kHz nodes' diagnostics), and the visualisation's MarkerArray (encode: 1.7 ms per live
+marker message through the generic code, 0.19 ms here).
 
 cyclonedds-python (de)serialises through its generic IDL machinery: ~35 us to decode a 7-joint
 ``sensor_msgs/JointState`` and ~15 us to encode a ``std_msgs/Float64MultiArray`` on this team's
@@ -19,11 +19,12 @@ agreement with cyclonedds and rosbags is tested on random messages (test/test_tr
 import struct
 from typing import Any, Callable, Dict, List, Optional, Tuple
 
-from .messages import (Float64MultiArray, Header, JointState, MarkerArray, MultiArrayDimension, MultiArrayLayout,
-                       PoseStamped, Time, WrenchStamped)
+from .messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MarkerArray, MultiArrayDimension,
+                       MultiArrayLayout, PoseStamped, Time, WrenchStamped)
 
 _LE_HEADER = b'\x00\x01\x00\x00'
 _U32 = struct.Struct('<I')
+_U8 = struct.Struct('<B')
 _TIME = struct.Struct('<iI')
 _DIM_TAIL = struct.Struct('<II')
 _ZEROS = bytes(8)
@@ -224,8 +225,8 @@ def _marker(w: _Writer, m: Any) -> None:
 
 
 def encode_marker_array(msg: MarkerArray) -> bytes:
-    """XCDR1 bytes of a MarkerArray, identical to ``msg.serialize()`` (which the visualisation
-    nodes' live markers would spend ~20 ms in)."""
+    """XCDR1 bytes of a MarkerArray, identical to ``msg.serialize()`` (1.7 ms for a live marker
+    message through the generic code, 0.19 ms here)."""
     try:
         w = _Writer()
         w.pack(_U32, 4, len(msg.markers))
@@ -233,6 +234,43 @@ def encode_marker_array(msg: MarkerArray) -> bytes:
             _marker(w, m)
         return bytes(w.buf)
     except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError, OverflowError):
+        return msg.serialize()
+
+
+def encode_diagnostic_array(msg: DiagnosticArray) -> bytes:
+    """XCDR1 bytes of a DiagnosticArray, identical to ``msg.serialize()`` (the 1 kHz nodes publish one
+    at 10 Hz: the generic encoder took ~0.3 ms of the slack between two cycles)."""
+    try:
+        h = msg.header
+        parts = [_LE_HEADER, _TIME.pack(h.stamp.sec, h.stamp.nanosec)]
+        off = 8                                   # payload offset (alignment counts from here)
+
+        def aligned_u32(value: int) -> None:      # a uint32 or a string's length, 4-aligned
+            nonlocal off
+            pad = -off & 3
+            parts.append(_ZEROS[:pad] + _U32.pack(value))
+            off += pad + 4
+
+        def text(value: str) -> None:             # no trailing padding: a byte may follow
+            nonlocal off
+            raw = value.encode('utf-8') + b'\0'
+            aligned_u32(len(raw))
+            parts.append(raw)
+            off += len(raw)
+        text(h.frame_id)
+        aligned_u32(len(msg.status))
+        for status in msg.status:
+            parts.append(_U8.pack(status.level))
+            off += 1
+            text(status.name)
+            text(status.message)
+            text(status.hardware_id)
+            aligned_u32(len(status.values))
+            for kv in status.values:
+                text(kv.key)
+                text(kv.value)
+        return b''.join(parts)
+    except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError):
         return msg.serialize()
 
 
@@ -332,6 +370,7 @@ def decode_float64_multi_array(data: bytes) -> Float64MultiArray:
 ENCODERS: Dict[type, Callable[[Any], bytes]] = {JointState: encode_joint_state,
                                                  Float64MultiArray: encode_float64_multi_array,
                                                  PoseStamped: encode_pose_stamped, WrenchStamped: encode_wrench_stamped,
-                                                 MarkerArray: encode_marker_array}
+                                                 MarkerArray: encode_marker_array,
+                                                 DiagnosticArray: encode_diagnostic_array}
 DECODERS: Dict[type, Callable[[bytes], Any]] = {JointState: decode_joint_state,
                                                  Float64MultiArray: decode_float64_multi_array}
