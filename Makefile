@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: setup demo test bench plan clean
+.PHONY: setup demo test test-ros2-time bench plan clean
 
 $(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg
 	@echo "== setting up $(VENV) (first run downloads numpy, scipy, pin, cyclonedds, mcap ...)"
@@ -24,8 +24,12 @@ demo: setup
 test: setup
 	bash tools/with_ros2.sh $(PY) -m pytest
 
+# the ROS 2 part alone (pytest -m ros2) and what it adds to CI, against issue 11's 3-minute goal
+test-ros2-time: setup
+	bash tools/with_ros2.sh $(PY) bench/bench_ros2_tests.py
+
 bench: setup
-	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in $(filter-out bench/bench_ros2_tests.py,$(wildcard bench/bench_*.py)); do echo "== $$b"; $(PY) $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info out .pytest_cache

@@ -17,6 +17,16 @@ os.environ.setdefault('VSA_CUBEBOT_TRANSPORT', 'dds')
 os.environ.setdefault('CYCLONEDDS_URI', 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml'))
 
 
+def pytest_collection_modifyitems(config, items):
+    """Mark every test that ros2_util.requires_ros2 / requires_rclpy gate as ``ros2``: the ROS 2 part
+    of the suite, selected by ``pytest -m ros2`` (and timed by bench/bench_ros2_tests.py)."""
+    from ros2_util import requires_rclpy, requires_ros2
+    gates = (requires_ros2.mark, requires_rclpy.mark)
+    for item in items:
+        if any(any(m is g for g in gates) for m in item.iter_markers('skipif')):
+            item.add_marker(pytest.mark.ros2)
+
+
 @pytest.fixture
 def run_cli():
     """Run ``vsa-cubebot ARGS`` in a fresh interpreter; returns CompletedProcess (text)."""

@@ -1,0 +1,70 @@
+"""How long the ROS 2 part of `make test` takes, against issue 11's goal of at most 3 minutes in CI.
+
+"The ROS 2 part" is every test marked ``ros2`` (conftest gives the marker to every test that
+``ros2_util.requires_ros2`` / ``requires_rclpy`` gate): ``pytest -m ros2`` runs exactly those. What
+they add to CI is the time pytest spends in them -- setup + call + teardown of each, the session's
+colcon overlay and the module graphs included -- i.e. the sum of their JUnit durations; collecting
+the suite is not counted (CI collects it anyway). The wall time of the run is printed beside it, and
+the load average before and after (on a shared machine both grow with the load).
+
+    bash tools/with_ros2.sh .venv/bin/python bench/bench_ros2_tests.py [PYTEST ARGS ...]   # or: make test-ros2-time
+"""
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from collections import defaultdict
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+GOAL_S = 180.0
+
+
+def main(argv) -> int:
+    if not os.environ.get('ROS_DISTRO'):   # source ROS 2 first (as make test does), else the tests skip
+        return subprocess.call(['bash', str(REPO / 'tools' / 'with_ros2.sh'), sys.executable, *sys.argv])
+    env = dict(os.environ)
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    with tempfile.TemporaryDirectory() as tmp:
+        junit = Path(tmp) / 'ros2.xml'
+        cmd = [sys.executable, '-m', 'pytest', '-m', 'ros2', '-q', '-p', 'no:cacheprovider', f'--junitxml={junit}',
+               '--durations=15', *argv]
+        load0 = os.getloadavg()
+        print(f'running: {" ".join(cmd[2:])}  (load average {load0[0]:.1f} {load0[1]:.1f} {load0[2]:.1f}, '
+              f'{os.cpu_count()} CPUs)', flush=True)
+        t0 = time.monotonic()
+        code = subprocess.call(cmd, cwd=REPO, env=env)     # pytest's own progress and --durations table
+        wall = time.monotonic() - t0
+        load1 = os.getloadavg()
+        if not junit.is_file():
+            print(f'pytest wrote no JUnit report (exit {code})')
+            return code or 1
+        suite = ET.parse(junit).getroot()
+        suite = suite if suite.tag == 'testsuite' else suite.find('testsuite')
+        per_file, outcome = defaultdict(float), defaultdict(int)
+        for case in suite.iter('testcase'):
+            path = case.get('classname', '').replace('.', '/') + '.py'
+            per_file[Path(path).name] += float(case.get('time', 0.0))
+            kind = next((c.tag for c in case if c.tag in ('failure', 'error', 'skipped')), 'passed')
+            outcome[kind] += 1
+    total = sum(per_file.values())
+    print()
+    print(f'{"test file":<34} {"seconds":>8}')
+    for name, seconds in sorted(per_file.items(), key=lambda kv: -kv[1]):
+        print(f'{name:<34} {seconds:>8.1f}')
+    print(f'{"sum of test durations":<34} {total:>8.1f}   goal <= {GOAL_S:.0f} s: {"met" if total <= GOAL_S else "NOT met"}'
+          f' ({total / GOAL_S:.2f}x the goal)')
+    print(f'{"wall time of pytest -m ros2":<34} {wall:>8.1f}   (collection of the whole suite included; '
+          f'pytest says {float(suite.get("time", 0)):.1f} s)')
+    print(f'outcomes: {dict(outcome)}; load average before {load0[0]:.1f}, after {load1[0]:.1f} '
+          f'(1 min), {load1[1]:.1f} (5 min) on {os.cpu_count()} CPUs')
+    if outcome['skipped'] == sum(outcome.values()):
+        print('every ROS 2 test skipped: no ROS 2 found (see tools/with_ros2.sh)')
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main(sys.argv[1:]))
