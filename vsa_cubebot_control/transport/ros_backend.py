@@ -22,9 +22,11 @@ from typing import Any, Callable, List, Mapping, Optional, Sequence, Tuple, Unio
 import rclpy
 from rclpy.executors import (ConditionReachedException, ExternalShutdownException, ShutdownException,
                              SingleThreadedExecutor, TimeoutException)
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription as RclpySubscription
 
 from ..errors import InputError
 from . import messages as msgs
@@ -277,28 +279,54 @@ class RosTransport(Transport):
         self.executor.wake()
 
     def spin_once(self, timeout_s: float = 0.1) -> None:
-        """Wait up to ``timeout_s`` for work, then run every callback that is ready (as the dds
-        backend does; rclpy's own ``spin_once`` runs one). rclpy takes one message per ready
-        subscription per wait, so this waits again (without blocking) until a wait finds nothing."""
-        wait, ran = timeout_s, False
+        """Wait up to ``timeout_s`` for work, then run every callback that was ready (as the dds
+        backend does; rclpy's own ``spin_once`` runs one).
+
+        rclpy's executor builds a wait set of every entity of the node (parameter services, QoS
+        event handlers, ...) per wait and takes one message per ready subscription, which cost
+        ~0.3-1 ms per message here. So this makes one executor wait per call: the ready entities
+        of that wait are run through the executor's generator (``condition`` ends it without a
+        second wait once something ran), and a ready subscription is drained (:meth:`_drain`),
+        so a burst of queued messages costs one wait (bench/bench_transport.py measures it)."""
         self._woken = False
+        ran = [False]
+
+        def done() -> bool:        # a new closure per call: the executor starts a new wait for it
+            return ran[0]
         for _ in range(MAX_CALLBACKS_PER_SPIN):
             if self._shutdown.is_set() or self._woken:
                 return
             try:
-                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=wait)
-            except TimeoutException:
-                if not ran:
-                    return
-                ran = False        # that wait's ready list is done: look again
-                continue
-            except (ShutdownException, ExternalShutdownException, ConditionReachedException):
-                return
+                handler, entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=timeout_s,
+                                                                                condition=done)
+            except (TimeoutException, ShutdownException, ExternalShutdownException, ConditionReachedException):
+                return             # nothing (more) was ready
+            ran[0] = True
             handler()
             exc = handler.exception()
             if exc is not None:  # our callbacks are guarded; a raising rclpy-internal one is logged
                 self.logger.error(f'exception in an rclpy callback: {exc!r}')
-            wait, ran = 0.0, True
+            if isinstance(entity, RclpySubscription):
+                self._drain(entity)
+
+    def _drain(self, sub: RclpySubscription) -> None:
+        """Run ``sub``'s callback on each message still queued for it (what the executor's handler
+        does for one: ``take_message``, then the callback), up to MAX_CALLBACKS_PER_SPIN."""
+        message_only = sub._callback_type is RclpySubscription.CallbackType.MessageOnly
+        for _ in range(MAX_CALLBACKS_PER_SPIN):
+            if self._shutdown.is_set() or self._woken:
+                return
+            try:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            except InvalidHandle:  # destroyed by a callback
+                return
+            if taken is None:
+                return
+            try:
+                sub.callback(*((taken[0],) if message_only else taken))
+            except Exception as exc:  # noqa: BLE001 - as the executor: log, keep spinning
+                self.logger.error(f'exception in an rclpy callback: {exc!r}')
 
     def spin(self) -> None:
         while self.ok():
