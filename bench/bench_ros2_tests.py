@@ -5,12 +5,14 @@
 they add to CI is the time pytest spends in them -- setup + call + teardown of each, the session's
 colcon overlay and the module graphs included -- i.e. the sum of their JUnit durations; collecting
 the suite is not counted (CI collects it anyway). The wall time of the run is printed beside it, and
-the load average before and after (on a shared machine both grow with the load).
+the load average before and after (on a shared machine both grow with the load), and the CPU time
+of pytest and all its children, which does not (a quiet machine's floor: CPU time / CPUs).
 
     bash tools/with_ros2.sh .venv/bin/python bench/bench_ros2_tests.py [PYTEST ARGS ...]   # or: make test-ros2-time
 """
 
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -35,9 +37,10 @@ def main(argv) -> int:
         load0 = os.getloadavg()
         print(f'running: {" ".join(cmd[2:])}  (load average {load0[0]:.1f} {load0[1]:.1f} {load0[2]:.1f}, '
               f'{os.cpu_count()} CPUs)', flush=True)
-        t0 = time.monotonic()
+        t0, r0 = time.monotonic(), resource.getrusage(resource.RUSAGE_CHILDREN)
         code = subprocess.call(cmd, cwd=REPO, env=env)     # pytest's own progress and --durations table
-        wall = time.monotonic() - t0
+        wall, r1 = time.monotonic() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)   # pytest and every process it reaped
         load1 = os.getloadavg()
         if not junit.is_file():
             print(f'pytest wrote no JUnit report (exit {code})')
@@ -59,6 +62,8 @@ def main(argv) -> int:
           f' ({total / GOAL_S:.2f}x the goal)')
     print(f'{"wall time of pytest -m ros2":<34} {wall:>8.1f}   (collection of the whole suite included; '
           f'pytest says {float(suite.get("time", 0)):.1f} s)')
+    print(f'{"CPU time (user + sys)":<34} {cpu:>8.1f}   of pytest and every node / CLI process it started: load-independent;'
+          f' on {os.cpu_count()} idle CPUs the run needs at least {cpu / (os.cpu_count() or 1):.0f} s')
     print(f'outcomes: {dict(outcome)}; load average before {load0[0]:.1f}, after {load1[0]:.1f} '
           f'(1 min), {load1[1]:.1f} (5 min) on {os.cpu_count()} CPUs')
     if outcome['skipped'] == sum(outcome.values()):

@@ -41,7 +41,11 @@ def run(reliability: str, seconds: float, rate: float, env: dict, depth: int = 1
         out, err = listener.communicate(timeout=seconds + 20)
     except subprocess.TimeoutExpired:  # messages were lost: stop the listener, it reports what it got
         listener.send_signal(signal.SIGINT)
-        out, err = listener.communicate(timeout=10)
+        try:
+            out, err = listener.communicate(timeout=30)
+        except subprocess.TimeoutExpired:   # a saturated machine: a row without samples, not the end of the run
+            listener.kill()
+            out, err = listener.communicate()
     talker.send_signal(signal.SIGINT)
     talker.communicate(timeout=10)
     lat = []

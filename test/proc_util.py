@@ -32,6 +32,21 @@ def stop(proc, sig=signal.SIGINT, timeout=15):
     return proc.returncode, out, err
 
 
+def stop_together(procs, sig=signal.SIGINT, timeout=20):
+    """:func:`stop` for a ``{name: process}`` dict, signalled all at once (their shutdowns overlap);
+    ``{name: (returncode, stdout, stderr)}``, a process that did not exit has returncode None."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    out = {}
+    for name, proc in procs.items():
+        try:
+            out[name] = stop(proc, sig, timeout=timeout)
+        except AssertionError as exc:
+            out[name] = (None, '', str(exc))
+    return out
+
+
 def spin_until(transports, predicate, timeout):
     """Spin every transport until ``predicate()`` holds or ``timeout`` s pass; returns predicate()."""
     deadline = time.monotonic() + timeout

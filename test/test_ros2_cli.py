@@ -20,12 +20,19 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import yaml
-from proc_util import REPO, stop
+from proc_util import REPO, stop, stop_together
 from ros2_util import RCLPY_MISSING, requires_ros2, ros2, ros2_env
+
+from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
 NODES = ('trajectory_planner', 'torque_arm_sim', 'cartesian_stiffness_servo')
+#: the servo loop at a 250 Hz state rate with 0.5 s stale timeouts, as in test_ros2_graphs.py: at the
+#: 1 kHz defaults a loaded 2-core machine stalls the loop past the servo's 50 ms stale timeout, the
+#: servo holds, and a target pose from `ros2 topic pub` moved nothing (the CLI sees the same topics)
+LOOP_PARAMS = {'torque_arm_sim': ['command_timeout:=0.5', 'publish_rate_hz:=250.0'],
+               'cartesian_stiffness_servo': ['stale_timeout:=0.5']}
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters', 'list_parameters',
                   'set_parameters', 'set_parameters_atomically')
 #: what rmw_cyclonedds (or rcl/rclpy) prints when something on the wire is off
@@ -51,6 +58,7 @@ class Graph:
             args = [sys.executable, '-m', f'vsa_cubebot_control.nodes.{name}', '--transport', backend]
             if name == 'trajectory_planner':
                 args += ['--params-file', str(REPO / 'config' / 'circle_drawing.yaml')]
+            args += ['--ros-args', *[a for p in LOOP_PARAMS.get(name, ()) for a in ('-p', p)]]
             self.procs[name] = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                                 stdin=subprocess.DEVNULL, text=True)
 
@@ -74,34 +82,58 @@ class Graph:
     def close(self) -> dict:
         if self.pool is not None:
             self.pool.shutdown(wait=True, cancel_futures=True)
-        outputs = {}
-        for name, proc in self.procs.items():
-            outputs[name] = stop(proc, signal.SIGINT, timeout=20)
-        return outputs
+        return stop_together(self.procs)
 
 
-@pytest.fixture(scope='module', params=['dds', 'ros'])
-def graph(request):
+def _ready(g: 'Graph') -> 'Graph':
+    """Wait until ``ros2 node list`` lists the graph's three nodes, then prefetch the read-only calls."""
+    deadline = time.monotonic() + 90
+    names = set()
+    while time.monotonic() < deadline:
+        for name, proc in g.procs.items():
+            if proc.poll() is not None:
+                raise AssertionError(f'{name} ({g.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
+        names = g.node_names()
+        if all('/' + n in names for n in NODES):
+            break
+    assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
+    g.prefetch(READ_ONLY_CALLS)
+    return g
+
+
+@pytest.fixture(scope='module')
+def graphs():
+    """Both backends' graphs, started side by side (each on its own domain), each ready and with its
+    read-only CLI calls prefetched; {backend: Graph or the exception that stopped it}. Every node
+    must exit 0 on SIGINT at the end."""
+    backends = ['dds'] + ([] if RCLPY_MISSING else ['ros'])
+    started = {b: Graph(b) for b in backends}
+    try:
+        with ThreadPoolExecutor(len(started)) as pool:
+            futures = {b: pool.submit(_ready, g) for b, g in started.items()}
+            ready = {}
+            for b, f in futures.items():
+                try:
+                    ready[b] = f.result()
+                except Exception as exc:  # noqa: BLE001 - that backend's tests fail with it, the other's run
+                    ready[b] = exc
+        yield ready
+    finally:
+        with ThreadPoolExecutor(len(started)) as pool:
+            outputs = dict(zip(started, pool.map(lambda g: g.close(), started.values())))
+    for backend, per_node in outputs.items():
+        for name, (code, _out, err) in per_node.items():
+            assert code == 0, f'{name} ({backend}) exited {code} on SIGINT: {err[-1500:]}'
+
+
+@pytest.fixture(params=['dds', 'ros'])
+def graph(request, graphs):
     if request.param == 'ros' and RCLPY_MISSING:
         pytest.skip(RCLPY_MISSING)
-    g = Graph(request.param)
-    try:
-        deadline = time.monotonic() + 60
-        names = set()
-        while time.monotonic() < deadline:
-            for name, proc in g.procs.items():
-                if proc.poll() is not None:
-                    raise AssertionError(f'{name} ({g.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
-            names = g.node_names()
-            if all('/' + n in names for n in NODES):
-                break
-        assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
-        g.prefetch(READ_ONLY_CALLS)
-        yield g
-    finally:
-        outputs = g.close()
-    for name, (code, _out, err) in outputs.items():
-        assert code == 0, f'{name} ({g.backend}) exited {code} on SIGINT: {err[-1500:]}'
+    g = graphs[request.param]
+    if isinstance(g, Exception):
+        raise g
+    return g
 
 
 #: the calls of the tests below that change nothing (rejected parameter sets included)
@@ -168,8 +200,8 @@ def test_topic_hz_matches_a_probe_on_the_same_topic(graph):
     reader.start()
     try:
         first = None
-        deadline = time.monotonic() + 90   # hz starts slowly on a loaded machine; then 8 s of averaging
-        while time.monotonic() < deadline and (first is None or time.monotonic() < first + 8.0):
+        deadline = time.monotonic() + 90   # hz starts slowly on a loaded machine; then 5 s of averaging
+        while time.monotonic() < deadline and (first is None or time.monotonic() < first + 5.0):
             probe.spin_once(0.05)
             if first is None and any('average rate' in line for line in lines):
                 first = time.monotonic()
@@ -182,8 +214,8 @@ def test_topic_hz_matches_a_probe_on_the_same_topic(graph):
     assert_no_rmw_warnings(err, 'ros2 topic hz')
     rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', out)]
     assert rates, f'ros2 topic hz printed no rate:\n{out[-1000:]}\n{err[-1000:]}'
-    # hz averages every sample since it subscribed: compare with our count over those ~9 s
-    recent = [s for s in stamps if s > stamps[-1] - 9.0]
+    # hz averages every sample since it subscribed: compare with our count over those ~6 s
+    recent = [s for s in stamps if s > stamps[-1] - 6.0]
     ours = (len(recent) - 1) / (recent[-1] - recent[0])
     assert ours > 1, f'the servo published its pose at only {ours:.1f} Hz'
     assert 0.6 * ours < rates[-1] < 1.4 * ours, f'ros2 topic hz says {rates[-1]:.1f} Hz, our subscriber {ours:.1f} Hz'
@@ -290,7 +322,10 @@ def test_topic_pub_target_pose_moves_the_servo(graph):
                   'pose': {'position': {'x': start.position.x + 0.05, 'y': start.position.y, 'z': start.position.z},
                            'orientation': {'x': start.orientation.x, 'y': start.orientation.y,
                                            'z': start.orientation.z, 'w': start.orientation.w}}}
-        graph.cli('topic', 'pub', '--once', '-w', '1', '/cartesian_stiffness_servo/target_pose',
+        # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
+        # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
+        # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
+        graph.cli('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3', '/cartesian_stiffness_servo/target_pose',
                   'geometry_msgs/msg/PoseStamped', yaml.safe_dump(target, default_flow_style=True).strip(),
                   timeout=60)
 
@@ -354,6 +389,117 @@ def test_service_endpoints_carry_the_user_data_of_a_real_rclpy_node():
             assert sid is not None and re.fullmatch(r'( [0-9a-f]|[0-9a-f]{2})(\.[0-9a-f]{1,2}){15}', sid), sid
 
 
+# ---------------------------------------------------------------- lopsided discovery, real rmw client
+#: a dds server (our backend, default loopback config) whose reply path is watched: for each request
+#: whether its client's reply reader had matched when it came in ('pending' = lopsided discovery)
+#: and how it ended. REPLY_MATCH_TIMEOUT_S comes from argv (0 = the knob that disables the wait).
+LOPSIDED_SERVER = """
+import sys, threading, time
+import vsa_cubebot_control.transport.dds_backend as db
+from vsa_cubebot_control.transport import create_transport
+db.REPLY_MATCH_TIMEOUT_S = float(sys.argv[1])
+first = {}
+state = db._PendingReply.client_state
+def watched(reply):   # _send_reply asks once per try: matched = sent now, pending = queued or dropped
+    s = state(reply)
+    if reply.data not in first:
+        first[reply.data] = s
+        if s == db._CLIENT_PENDING:
+            print('LOPSIDED', flush=True)
+    elif first[reply.data] == db._CLIENT_PENDING and s == db._CLIENT_MATCHED:
+        print('ANSWERED_AFTER_WAIT', flush=True)
+    if s == db._CLIENT_PENDING and time.monotonic() >= reply.deadline:
+        print('DROPPED', flush=True)
+    return s
+db._PendingReply.client_state = watched
+t = create_transport('lopsided_server', backend='dds')
+print('READY', flush=True)
+closed = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), closed.set()), daemon=True).start()
+t.spin_until(closed.is_set, 600)
+"""
+#: a real rclpy client (rmw_cyclonedds_cpp) that makes a fresh service client per call and sends its
+#: request the moment the service is ready from its side, until its stdin closes (or 200 calls)
+LOPSIDED_CLIENT = """
+import select, sys, time
+import rclpy
+from rcl_interfaces.srv import GetParameters
+rclpy.init()
+node = rclpy.create_node('lopsided_client')
+answered = lost = 0
+for i in range(200):
+    if select.select([sys.stdin], [], [], 0)[0]:
+        break
+    cli = node.create_client(GetParameters, '/lopsided_server/get_parameters')
+    end = time.monotonic() + 30
+    while not cli.service_is_ready() and time.monotonic() < end:
+        time.sleep(0.0005)
+    future = cli.call_async(GetParameters.Request(names=['use_sim_time']))
+    end = time.monotonic() + 2.0
+    while not future.done() and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.01)
+    answered, lost = answered + future.done(), lost + (not future.done())
+    node.destroy_client(cli)
+print('CALLS', answered, lost, flush=True)
+"""
+#: the client's Cyclone (inline config after the loopback file): it drops 30 % of the packets it
+#: sends, so its reply reader's discovery often reaches the server after its request does, and
+#: heartbeats every 10 ms so that the lost discovery data is resent well within the 100 ms bound
+LOSSY_CLIENT = ('<Internal><Test><XmitLossiness>300</XmitLossiness></Test>'
+                '<HeartbeatInterval min="5ms" minsched="5ms">10ms</HeartbeatInterval></Internal>')
+#: and the server asks for resent data 5 ms after it sees a gap (Cyclone's default waits 100 ms)
+QUICK_NACK = '<Internal><NackDelay>5ms</NackDelay></Internal>'
+
+
+def lopsided_run(wait_s: float, lopsided_wanted: int = 3, timeout: float = 150.0) -> dict:
+    """Fresh real-rmw clients against a watched dds server until the server has seen
+    ``lopsided_wanted`` requests arrive before their reply readers matched (or 200 calls)."""
+    import threading
+    from ros2_util import LOOPBACK_URI
+    domain = random.SystemRandom().randint(1, 200)
+    server_env = dict(ros2_env(domain), CYCLONEDDS_URI=LOOPBACK_URI + ',' + QUICK_NACK)
+    server = subprocess.Popen([sys.executable, '-c', LOPSIDED_SERVER, str(wait_s)], env=server_env, text=True,
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    events, client, reader = [], None, None
+    try:
+        assert server.stdout.readline().strip() == 'READY', server.stderr.read()[-2000:]
+        reader = threading.Thread(target=lambda: events.extend(line.strip() for line in server.stdout), daemon=True)
+        reader.start()
+        client = subprocess.Popen([sys.executable, '-c', LOPSIDED_CLIENT], text=True, stdin=subprocess.PIPE,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  env=dict(ros2_env(domain), CYCLONEDDS_URI=LOOPBACK_URI + ',' + LOSSY_CLIENT))
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and client.poll() is None and events.count('LOPSIDED') < lopsided_wanted:
+            time.sleep(0.05)
+        out, err = client.communicate('stop\n', timeout=60)
+        assert client.returncode == 0, err[-2000:]
+        assert_no_rmw_warnings(err, 'rclpy client')
+        answered, lost = map(int, re.search(r'CALLS (\d+) (\d+)', out).groups())
+    finally:
+        if client is not None and client.poll() is None:
+            client.kill()
+        server.communicate('', timeout=30)
+        if reader is not None:
+            reader.join(10)
+    return {'answered': answered, 'lost': lost, 'lopsided': events.count('LOPSIDED'),
+            'answered_after_wait': events.count('ANSWERED_AFTER_WAIT'), 'dropped': events.count('DROPPED')}
+
+
+def test_lopsided_discovery_with_the_real_rmw_loses_no_reply_and_does_without_the_wait():
+    """A real rmw_cyclonedds client whose request reaches our dds server before the server has
+    discovered the client's reply reader (lopsided discovery, made likely by a lossy client): the
+    reply waits for that reader and arrives. With the wait set to 0 (the knob), those replies are
+    lost: what happened before the wait existed."""
+    with ThreadPoolExecutor(2) as pool:   # the two runs side by side, each on its own domain
+        with_wait, without = pool.map(lopsided_run, [REPLY_MATCH_TIMEOUT_S, 0.0])
+    assert with_wait['lopsided'] >= 3, with_wait          # the condition was reproduced
+    # every lost reply was dropped only after the full bound (as rmw_cyclonedds drops it), and
+    # replies to requests that came before their reader matched did reach the client
+    assert with_wait['lost'] == with_wait['dropped'] and with_wait['answered_after_wait'] >= 1, with_wait
+    assert without['lopsided'] >= 3 and without['answered_after_wait'] == 0, without
+    assert without['lost'] >= without['lopsided'] == without['dropped'], without   # each one lost
+
+
 # ---------------------------------------------------------------- bags between rosbag2 and us
 def our_cli(*args, domain: int, timeout: float = 120.0) -> subprocess.CompletedProcess:
     res = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.cli', *map(str, args)], capture_output=True,
@@ -409,12 +555,13 @@ class Listener:
 
 
 @pytest.fixture(scope='module')
-def our_bag(graph, tmp_path_factory):
-    """A short recording of the running graph by our own recorder (``vsa-cubebot record``)."""
-    if graph.backend != 'dds':
-        pytest.skip('bags: recorded once, from the dds graph')
+def our_bag(graphs, tmp_path_factory):
+    """A short recording of the running dds graph by our own recorder (``vsa-cubebot record``)."""
+    graph = graphs['dds']
+    if isinstance(graph, Exception):
+        raise graph
     path = tmp_path_factory.mktemp('ours') / 'servo_run.mcap'
-    our_cli('record', '-o', path, '--quiet', '--duration', '5', '/joint_states', '/circle/desired_path',
+    our_cli('record', '-o', path, '--quiet', '--duration', '3', '/joint_states', '/circle/desired_path',
             '/cartesian_stiffness_servo/current_pose', domain=graph.domain)
     return path
 
@@ -468,7 +615,7 @@ def test_ros2_bag_record_is_read_by_analyze_and_replayed_by_replay(graph, tmp_pa
     if graph.backend != 'dds':
         pytest.skip('bags: recorded once, from the dds graph')
     record_for(['ros2', 'bag', 'record', '-s', 'mcap', '-o', 'rosbag2_run', '/joint_states',
-                '/cartesian_stiffness_servo/current_pose'], graph.domain, 5.0,
+                '/cartesian_stiffness_servo/current_pose'], graph.domain, 3.0,
                ready="Subscribed to topic '/joint_states'", cwd=tmp_path)
     bag_dir = tmp_path / 'rosbag2_run'
     info = bag_info(bag_dir)

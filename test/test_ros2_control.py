@@ -1,6 +1,6 @@
 """The ros2_control example against the real controller_manager of ROS 2 Jazzy (mock hardware).
 
-``ros2 launch vsa_cubebot_control ros2_control_servo.launch.py description:=none`` from the
+``ros2 launch vsa_cubebot_control ros2_control_servo.launch.py arm:=k1607|panda description:=none``, both arms, from the
 session's colcon overlay (conftest.ros2_overlay): ``controller_manager/ros2_control_node`` with the
 generated controllers YAML, one spawner for joint_state_broadcaster and effort_controller, and
 cartesian_stiffness_servo (``ros2 run``, so rclpy); ``/robot_description`` published reliable +
@@ -47,12 +47,17 @@ def test_both_arms_set_ups_agree_with_their_urdf_and_the_launch_file_builds():
     assert {a.name for a in described.get_launch_arguments()} == {'arm', 'description', 'algorithm'}
 
 
-def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_overlay):
-    """``ros2 launch vsa_cubebot_control ros2_control_servo.launch.py description:=none`` from the
-    colcon overlay (this tree has no robot_state_publisher: the test publishes /robot_description)."""
+#: arm -> its section of config/nist_servo.yaml (the URDFs' initial positions: configurations.figure3)
+ARM_SECTIONS = {'k1607': 'rrc_k1607', 'panda': 'panda'}
+
+
+@pytest.mark.parametrize('arm', sorted(ARM_SECTIONS))
+def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_overlay, arm):
+    """``ros2 launch vsa_cubebot_control ros2_control_servo.launch.py arm:=ARM description:=none`` from
+    the colcon overlay (this tree has no robot_state_publisher: the test publishes /robot_description)."""
     from vsa_cubebot_control.transport import QoS, create_transport
     from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, String
-    setup = ros2_control_setup('k1607')
+    setup = ros2_control_setup(arm)
     domain = random.SystemRandom().randint(1, 200)
     bus = create_transport('ros2_control_probe', backend='dds', domain_id=domain)
     description = bus.create_publisher(String, '/robot_description', QoS.PLAN)
@@ -61,7 +66,7 @@ def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_over
     bus.create_subscription(JointState, '/joint_states', states.append, QoS.STREAM)
     bus.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
     launch = start(overlay_env(ros2_overlay, domain), 'launch', 'vsa_cubebot_control', 'ros2_control_servo.launch.py',
-                   'description:=none')
+                   f'arm:={arm}', 'description:=none')
     try:
         def settled():
             # the servo's command has stopped changing and the mock reports it as the effort state
@@ -80,13 +85,14 @@ def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_over
     assert 'Configured and activated joint_state_broadcaster' in out and \
         'Configured and activated effort_controller' in out, out[-3000:]
     js = states[-1]
-    assert set(js.name) == set(setup.joints)
-    initial = read_yaml(REPO / 'config' / 'nist_servo.yaml')['rrc_k1607']['configurations']['figure3']
+    assert set(js.name) == set(setup.joints) and len(setup.joints) == 7
+    assert setup.joints[0] == ('panda_joint1' if arm == 'panda' else 'joint1')
+    initial = read_yaml(REPO / 'config' / 'nist_servo.yaml')[ARM_SECTIONS[arm]]['configurations']['figure3']
     positions = dict(zip(js.name, js.position))
     assert [positions[j] for j in setup.joints] == pytest.approx(initial, abs=1e-9)
     # at rest the servo's torque is the gravity torque of the URDF at that pose (spring and damper at zero)
     tau = np.array(commands[-1].data)
-    assert np.abs(tau).max() > 10.0, tau
+    assert np.abs(tau).max() > 10.0, tau     # K-1607: 388 Nm at joint 2; Panda: 19 Nm at joint 4
     np.testing.assert_allclose(tau, _gravity(setup.urdf, initial), atol=0.5)
 
 

@@ -10,7 +10,6 @@ Skipped, with the reason, where rclpy does not import.
 """
 
 import json
-import os
 import random
 import signal
 import subprocess
@@ -38,12 +37,19 @@ def _domain() -> int:
     return random.SystemRandom().randint(1, 200)
 
 
+#: the demo options of these tests: a 2 s circle (the default is 4 s; the lockstep graph is
+#: quasi-static, so the period sets the run time, not the findings: all six claims hold at 2 s too)
+#: and no GIFs (rendering them is the demo's own business, test_viz_demo.py); the sweep is off
+PERIOD = 2.0
+DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations')
+
+
 def run_demo(out, transport, *extra, timeout=800):
-    """``vsa-cubebot demo --transport T --sweep '' EXTRA`` into ``out``; its report.json. On timeout the
+    """``vsa-cubebot demo --transport T DEMO_OPTIONS EXTRA`` into ``out``; its report.json. On timeout the
     demo gets SIGINT, so that it stops its nodes (they run in sessions of their own) before it exits."""
     env = ros2_env(_domain())
     proc = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'demo', '--out', str(out), '--transport',
-                             transport, '--sweep', '', *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             transport, *DEMO_OPTIONS, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
     try:
         stdout, stderr = proc.communicate(timeout=timeout)
@@ -54,9 +60,41 @@ def run_demo(out, transport, *extra, timeout=800):
     return json.loads((out / 'report.json').read_text())
 
 
+#: the demos of this module, all started at once (each on its own random domain): the all-dds
+#: reference, the all-rclpy run and the two mixed splits (the optimised trial only, without the
+#: visualisation nodes, which run on --transport's backend and draw nothing)
+DEMOS = {'dds': ('dds',), 'ros': ('ros',),
+         'planning_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+                             *[a for node in PLANNING for a in ('--node-transport', f'{node}=ros')]),
+         'execution_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+                              *[a for node in EXECUTION for a in ('--node-transport', f'{node}=ros')])}
+
+
 @pytest.fixture(scope='module')
-def dds_demo(tmp_path_factory):
-    return run_demo(tmp_path_factory.mktemp('demo_dds') / 'out', 'dds')
+def demos(tmp_path_factory):
+    """{name: report or the exception of that run} of every demo in DEMOS, run side by side."""
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(len(DEMOS)) as pool:
+        futures = {name: pool.submit(run_demo, tmp_path_factory.mktemp(f'demo_{name}') / 'out', *args)
+                   for name, args in DEMOS.items()}
+    out = {}
+    for name, future in futures.items():
+        try:
+            out[name] = future.result()
+        except Exception as exc:  # noqa: BLE001 - the tests of that demo fail with it, the others run
+            out[name] = exc
+    return out
+
+
+def _demo(demos, name):
+    if isinstance(demos[name], Exception):
+        raise demos[name]
+    return demos[name]
+
+
+@pytest.fixture(scope='module')
+def dds_demo(demos):
+    return _demo(demos, 'dds')
 
 
 def assert_same_drawing(got, want):
@@ -67,21 +105,35 @@ def assert_same_drawing(got, want):
 
 
 def assert_full_laps(report):
-    """Every bag holds the whole lap (800 pen tips of 5 ms at the 4 s default period)."""
+    """Every bag holds the whole lap: PERIOD / 5 ms pen tips, the last one 5 ms before the period ends."""
     from vsa_cubebot_control.bags import extract
     from vsa_cubebot_control.bags.reader import BagReader
+    assert report['period_s'] == PERIOD and report['laps'] == 1
     for t in report['trials']:
         tips = extract.header_stamps([m.data for m in BagReader(t['bag']).messages(
             topics=['/vsa_cube_sim/pen_tip'])]) * 1e-9
-        assert len(tips) == 800 and tips.max() == pytest.approx(3.995, abs=1e-6), (t['name'], len(tips))
+        assert len(tips) == round(PERIOD / 0.005) and tips.max() == pytest.approx(PERIOD - 0.005, abs=1e-6), (
+            t['name'], len(tips))
+
+
+def assert_viz_recorded(report):
+    """Each bag holds the visualisation nodes' /robot_description, /tf and tracking error."""
+    from vsa_cubebot_control.bags.reader import BagReader
+    for t in report['trials']:
+        counts = {}
+        for m in BagReader(t['bag']).messages(topics=['/robot_description', '/tf', '/drawing_markers/tracking_error']):
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+        assert counts.get('/robot_description') == 1 and counts.get('/tf', 0) > 100 and \
+            counts.get('/drawing_markers/tracking_error', 0) > 100, (t['name'], counts)
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)   # two demos; rclpy processes start slowly on a loaded 2-core machine
-def test_demo_on_rclpy_gives_the_dds_demos_report(dds_demo, tmp_path):
-    ros = run_demo(tmp_path / 'out', 'ros')
+@pytest.mark.timeout(1800)   # four demos side by side; rclpy processes start slowly on a loaded 2-core machine
+def test_demo_on_rclpy_gives_the_dds_demos_report(demos):
+    ros, dds_demo = _demo(demos, 'ros'), _demo(demos, 'dds')
     assert set(ros['node_transports'].values()) == {'ros'} and ros['transport'] == 'ros'
     assert set(dds_demo['node_transports'].values()) == {'dds'}
+    assert_viz_recorded(ros)       # state_publisher and drawing_markers ran on rclpy too
     assert [t['name'] for t in ros['trial_details']] == ['stiff', 'soft', 'optimal', 'drawing_error']
     for got, want in zip(ros['trial_details'], dds_demo['trial_details']):
         assert_same_drawing(got, want)
@@ -94,14 +146,14 @@ def test_demo_on_rclpy_gives_the_dds_demos_report(dds_demo, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1000)
-@pytest.mark.parametrize('on_ros', [PLANNING, EXECUTION], ids=['planning_on_ros', 'execution_on_ros'])
-def test_mixed_drawing_graph_draws_like_the_dds_graph(dds_demo, tmp_path, on_ros):
+@pytest.mark.timeout(1800)
+@pytest.mark.parametrize('split', ['planning_on_ros', 'execution_on_ros'])
+def test_mixed_drawing_graph_draws_like_the_dds_graph(demos, split):
     """Half of the graph on rclpy, half on dds, one domain: the latched plans cross the backends one
     way, the lockstep sim time, commands and measurements the other; the optimised trial draws as
     the all-dds graph does."""
-    extra = [a for node in on_ros for a in ('--node-transport', f'{node}=ros')]
-    mixed = run_demo(tmp_path / 'out', 'dds', '--trials', 'optimal', *extra)
+    on_ros = PLANNING if split == 'planning_on_ros' else EXECUTION
+    mixed, dds_demo = _demo(demos, split), _demo(demos, 'dds')
     assert {n for n, b in mixed['node_transports'].items() if b == 'ros'} == set(on_ros)
     (got,) = mixed['trial_details']
     want = next(t for t in dds_demo['trial_details'] if t['name'] == 'optimal')
@@ -158,13 +210,41 @@ class LoopProbe:
         self.target.publish(msg)
 
 
+#: the splits of the servo loop (servo backend, sim backend): all rclpy, and both mixed ones
+SPLITS = [('ros', 'ros'), ('ros', 'dds'), ('dds', 'ros')]
+
+
+@pytest.fixture(scope='module')
+def loop_starter():
+    """Starts a split's sim and servo processes on a fresh domain on demand, and the next split's
+    at the same time, so that its start-up (imports, discovery) overlaps the test before it."""
+    started = {}
+
+    def start(split):
+        if split not in started:
+            domain = _domain()
+            started[split] = (domain, spawn(SIM, split[1], domain), spawn(SERVO, split[0], domain))
+        return started[split]
+
+    def get(split):
+        got = start(split)
+        following = SPLITS[SPLITS.index(split) + 1:]
+        if following:
+            start(following[0])
+        return got
+    yield get
+    for _domain_, sim, servo in started.values():   # a test stops its own; these are the ones it did not
+        for p in (servo, sim):
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize('servo_backend, sim_backend', [('ros', 'ros'), ('ros', 'dds'), ('dds', 'ros')])
-def test_servo_loop_closes(servo_backend, sim_backend):
-    domain = _domain()
-    sim = spawn(SIM, sim_backend, domain)
-    servo = spawn(SERVO, servo_backend, domain)
+@pytest.mark.parametrize('servo_backend, sim_backend', SPLITS)
+def test_servo_loop_closes(loop_starter, servo_backend, sim_backend):
+    domain, sim, servo = loop_starter((servo_backend, sim_backend))
     probe = LoopProbe(servo_backend, domain)
     try:
         running = probe.t.spin_until(lambda: len(probe.poses) > 20 and len(probe.commands) > 200
@@ -200,7 +280,7 @@ def test_servo_loop_closes(servo_backend, sim_backend):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1200)   # the dds demo (module fixture) when this runs alone
+@pytest.mark.timeout(1800)   # the demos (module fixture) when this runs alone
 def test_replay_on_rclpy_republishes_a_dds_bag_unchanged(dds_demo):
     """`vsa-cubebot replay --transport ros` of a bag the dds graph recorded: an rclpy subscriber
     gets every pen tip, the same values in the same order (the recorder ran on rclpy in the demo test)."""
@@ -216,7 +296,7 @@ def test_replay_on_rclpy_republishes_a_dds_bag_unchanged(dds_demo):
     probe.create_subscription(PointStamped, '/vsa_cube_sim/pen_tip', lambda m: got.append(
         [m.point.x, m.point.y, m.point.z]), QoS('reliable', 'volatile', 'keep_last', 1000))
     replay = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'replay', bag, '--transport', 'ros',
-                               '--topics', '/vsa_cube_sim/pen_tip', '--delay', '5', '--quiet'],
+                               '--topics', '/vsa_cube_sim/pen_tip', '--delay', '2', '--quiet'],
                               env=ros2_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert probe.spin_until(lambda: len(got) >= len(want) or replay.poll() is not None and not got, 300)

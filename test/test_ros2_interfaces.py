@@ -45,9 +45,16 @@ print(json.dumps(out))
 '''
 
 
+#: message mirrors only, whatever else was imported first: service parts (pkg/srv/*,
+#: service_msgs/ServiceEventInfo) are registered once transport.services is imported (by another
+#: test module at collection, so `pytest -m ros2` and `make test` saw 25 more types than this file
+#: alone) and are checked against the installed rosbag2_interfaces in test_bags_play_controls
+MESSAGE_TYPES = [n for n in msgs.all_types() if '/srv/' not in n and not n.startswith('service_msgs/')]
+
+
 @pytest.fixture(scope='module')
 def shown():
-    types = msgs.all_types()
+    types = MESSAGE_TYPES
     res = subprocess.run([sys.executable, '-c', SHOW_ALL, *types], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads(res.stdout.strip().splitlines()[-1])
@@ -111,7 +118,7 @@ def schema_blocks(schema: str):
     return parts[0], blocks
 
 
-@pytest.mark.parametrize('ros_type', msgs.all_types())
+@pytest.mark.parametrize('ros_type', MESSAGE_TYPES)
 def test_interface_show_matches_our_definition_and_schema(shown, ros_type):
     rc, text = shown[ros_type]
     assert rc in (None, 0) and text.strip(), f'ros2 interface show {ros_type}: rc {rc}, {text!r}'

@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from proc_util import REPO, stop
+from proc_util import REPO, stop_together
 from ros2_util import requires_rclpy, ros2_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_rclpy]
@@ -81,7 +81,7 @@ class Side:
     def close(self):
         self.node.destroy_node()
         self.context.try_shutdown()
-        return {node: stop(p) for node, p in self.procs.items()}
+        return stop_together(self.procs)
 
 
 @pytest.fixture(scope='module')
@@ -93,7 +93,9 @@ def sides():
             assert side.spin_until(lambda s=side, f=names: set(NODES) <= f(), 120), (side.backend, names())
         yield both
     finally:
-        results = {b: s.close() for b, s in both.items()}
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(len(both)) as pool:   # both sides' shutdowns overlap
+            results = dict(zip(both, pool.map(lambda s: s.close(), both.values())))
         for backend, per_node in results.items():
             for node, (code, _out, err) in per_node.items():
                 assert code == 0, f'{node} on {backend}: {err[-2000:]}'
@@ -206,7 +208,7 @@ def test_use_sim_time_commands_follow_the_published_clock(sides):
         try:
             assert side.spin_until(lambda: pub.get_subscription_count() >= 1 and sub.get_publisher_count() >= 1, 30)
             stamps = []
-            for k in range(200):                        # 1 s of sim time in 5 ms steps, over ~2 s of wall time
+            for k in range(100):                        # 0.5 s of sim time in 5 ms steps, over ~1 s of wall time
                 ns = int(SIM_TIME_0 * 1e9) + k * 5_000_000
                 msg = Clock()
                 msg.clock.sec, msg.clock.nanosec = ns // 10**9, ns % 10**9

@@ -121,6 +121,21 @@ def test_ros2_run_starts_every_node_with_its_installed_parameter_file(ros2_overl
         assert 'Traceback' not in out, f'{node}: {out[-3000:]}'
 
 
+@pytest.fixture(scope='module')
+def launched(ros2_overlay):
+    """Both launch files started at once, each on its own domain: {file: (domain, env, process)}; a
+    test stops its own (the fixture stops what is left)."""
+    out = {}
+    for name in ('circle_drawing.launch.py', 'cartesian_stiffness_servo.launch.py'):
+        domain = _domain()
+        env = overlay_env(ros2_overlay, domain)
+        out[name] = (domain, env, start(env, 'launch', PKG, name))
+    yield out
+    for _domain_, _env, proc in out.values():
+        if proc.poll() is None:
+            stop_group(proc)
+
+
 class _Probe:
     """An rclpy observer on the launch's domain."""
 
@@ -138,12 +153,10 @@ class _Probe:
 
 
 @pytest.mark.slow
-def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
+def test_ros2_launch_circle_drawing_runs_the_graph(launched):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Bool, JointState, JointTrajectory, PointStamped
-    domain = _domain()
-    env = overlay_env(ros2_overlay, domain)
-    launch = start(env, 'launch', PKG, 'circle_drawing.launch.py')
+    domain, env, launch = launched['circle_drawing.launch.py']
     probe = _Probe(domain)
     try:
         probe.listen(JointTrajectory, '/circle/preset_trajectory', QoS.PLAN)
@@ -172,12 +185,10 @@ def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
 
 
 @pytest.mark.slow
-def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(ros2_overlay):
+def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(launched):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
-    domain = _domain()
-    env = overlay_env(ros2_overlay, domain)
-    launch = start(env, 'launch', PKG, 'cartesian_stiffness_servo.launch.py')
+    domain, env, launch = launched['cartesian_stiffness_servo.launch.py']
     probe = _Probe(domain)
     try:
         probe.listen(Float64MultiArray, '/effort_controller/commands', QoS.STREAM)
