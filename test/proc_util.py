@@ -40,11 +40,14 @@ def stop_together(procs, sig=signal.SIGINT, timeout=20):
         if proc.poll() is None:
             proc.send_signal(sig)
     out = {}
-    for name, proc in procs.items():
+    for name, proc in procs.items():   # one signal each: a second one would hit a node mid-shutdown
         try:
-            out[name] = stop(proc, sig, timeout=timeout)
-        except AssertionError as exc:
-            out[name] = (None, '', str(exc))
+            stdout, stderr = proc.communicate(timeout=timeout)
+            out[name] = (proc.returncode, stdout, stderr)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            stdout, stderr = proc.communicate()
+            out[name] = (None, stdout, f'process did not exit on {sig!r}: {stderr[-2000:]}')
     return out
 
 
