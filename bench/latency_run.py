@@ -29,7 +29,11 @@ def latency_run(start: Callable[[Sequence[str]], subprocess.Popen], transport: s
         out, err = listener.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:      # samples were lost: stop the listener, it reports what it got
         listener.send_signal(signal.SIGINT)
-        out, err = listener.communicate(timeout=stop_timeout)
+        try:
+            out, err = listener.communicate(timeout=stop_timeout)
+        except subprocess.TimeoutExpired:  # a saturated machine (an rclpy listener at load 20 took > 10 s):
+            listener.kill()                # a row without samples, not the end of the run
+            out, err = listener.communicate()
     talker.send_signal(signal.SIGINT)
     talker.communicate(timeout=stop_timeout)
     lat: List[int] = []

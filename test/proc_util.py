@@ -33,6 +33,24 @@ def stop(proc, sig=signal.SIGINT, timeout=15):
     return proc.returncode, out, err
 
 
+def stop_together(procs, sig=signal.SIGINT, timeout=20):
+    """:func:`stop` for a ``{name: process}`` dict, signalled all at once (their shutdowns overlap);
+    ``{name: (returncode, stdout, stderr)}``, a process that did not exit has returncode None."""
+    for proc in procs.values():
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    out = {}
+    for name, proc in procs.items():   # one signal each: a second one would hit a node mid-shutdown
+        try:
+            stdout, stderr = proc.communicate(timeout=timeout)
+            out[name] = (proc.returncode, stdout, stderr)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            stdout, stderr = proc.communicate()
+            out[name] = (None, stdout, f'process did not exit on {sig!r}: {stderr[-2000:]}')
+    return out
+
+
 def spin_until(transports, predicate, timeout):
     """Spin every transport until ``predicate()`` holds or ``timeout`` s pass; returns predicate()."""
     deadline = time.monotonic() + timeout
