@@ -15,11 +15,14 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from ..errors import InputError, UnreachableError, VsaCubebotError
+from .command_filter import CommandFilter
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
+from .joint_limits import JointLimitAvoidance
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
 from ..rotations import matrix_from_wxyz as matrix_from_quaternion
 from ..rotations import quaternion_wxyz as quaternion_from_matrix
+from .null_space import NullSpaceStiffness
 from .pose_error import FRAMES, pose_error
 from .robot_model import Kinematics, RobotModel, transform
 from .self_motion import ElbowAngle, SelfMotionStatus, wrap_angle
@@ -133,6 +136,7 @@ class ServoStatus:
     rate_limited: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     self_motion: Optional[SelfMotionStatus] = None
     time: float = float('nan')
+    joint_limits: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # per joint, inside the margin
 
 
 class JointStateMapper:
@@ -180,7 +184,8 @@ class CartesianStiffnessServo:
                  torque_limit=None, torque_rate_limit=math.inf, max_translation_error: float = 0.2,
                  max_rotation_error: float = 0.6, stale_timeout: float = 0.05, blend_time: float = 0.2,
                  fallback_damping=None, check_conditioning: bool = False, fast: bool = True,
-                 max_future_stamp: float = 0.01, position_margin: float = 0.2, velocity_factor: float = 3.0):
+                 max_future_stamp: float = 0.01, position_margin: float = 0.2, velocity_factor: float = 3.0,
+                 effort_cap: bool = False):
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -189,6 +194,16 @@ class CartesianStiffnessServo:
         self.kin = Kinematics(robot, fast=self.fast)
         self.elbow = ElbowAngle(self.kin) if n == 7 else None
         self.friction = friction
+        #: smooth commands: target and stiffness changes through a filter + rate limit (off by default)
+        self.command_filter = CommandFilter()
+        #: null-space stiffness toward a rest posture and joint-limit avoidance (off by default)
+        self.null_space = NullSpaceStiffness(n)
+        self.joint_limits = JointLimitAvoidance(robot)
+        #: ``effort_cap``: torque limits are capped at the URDF effort limits (joints with a finite
+        #: effort > 0; the node turns it on); off, a torque limit above them is taken as given
+        self.effort_cap = np.full(n, np.inf)
+        self.torque_limit_capped = np.zeros(n, bool)
+        self.set_effort_cap(effort_cap)
         self.gains = Gains(Kp=stiffness_matrix([5000.0] * 3 + [500.0] * 3), kv=np.full(n, 50.0))
         self.set_stiffness([5000.0] * 3 + [500.0] * 3 if stiffness is None else stiffness)
         self.set_joint_damping(np.full(n, 50.0) if joint_damping is None else joint_damping)
@@ -267,8 +282,18 @@ class CartesianStiffnessServo:
             self.status.algorithm = new.name
 
     def set_stiffness(self, values) -> None:
-        """Cartesian stiffness: 6 diagonal or 36 row-major values, symmetric positive definite (N/m, Nm/rad)."""
-        self.gains.Kp = stiffness_matrix(values)
+        """Cartesian stiffness: 6 diagonal or 36 row-major values, symmetric positive definite (N/m, Nm/rad).
+        Once the servo runs, a change passes through the stiffness filter if one is set."""
+        K = stiffness_matrix(values)
+        f = self.command_filter
+        if f.filters_stiffness and f.started:
+            f.K_c = K
+            return
+        f.K_c = None
+        self._apply_stiffness(K)
+
+    def _apply_stiffness(self, K: np.ndarray) -> None:
+        self.gains.Kp = K
         w, V = np.linalg.eigh(self.gains.Kp)     # (8): Kv = 2 zeta sqrt(Kp) (unit-mass decoupled dynamics)
         self.gains.operational_damping = (V * (2 * self.gains.zeta * np.sqrt(np.clip(w, 0, None)))) @ V.T
 
@@ -282,7 +307,7 @@ class CartesianStiffnessServo:
         if z > 5:
             raise InputError('damping_ratio', zeta, 'a number in (0, 5]')
         self.gains.zeta = z
-        self.set_stiffness(self.gains.Kp)
+        self._apply_stiffness(self.gains.Kp)
 
     def set_cartesian_damping(self, values) -> None:
         """Cartesian damping Kv of law (9): 6 diagonal or 36 values, SPD (N s/m, Nm s/rad)."""
@@ -345,8 +370,53 @@ class CartesianStiffnessServo:
         self._set_offsets(reference=parse_transform(values, 'reference'))
 
     def set_torque_limit(self, values) -> None:
-        """Per-joint torque limits (Nm, > 0)."""
-        self.limits.torque = _positive_vector(values, 'torque_limit', self.n, allow_zero=False)
+        """Per-joint torque limits (Nm, > 0), capped at the URDF effort limits (``torque_limit_capped``
+        says which joints asked for more)."""
+        wanted = _positive_vector(values, 'torque_limit', self.n, allow_zero=False)
+        self._torque_limit_wanted = wanted
+        self.torque_limit_capped = wanted > self.effort_cap
+        self.limits.torque = np.minimum(wanted, self.effort_cap)
+
+    def set_effort_cap(self, on: bool) -> None:
+        """Cap the torque limits at the URDF effort limits (on) or not; re-applies the current limits."""
+        effort = self.robot.effort_limit
+        wanted = getattr(self, '_torque_limit_wanted', None)
+        self.effort_cap = (np.where(np.isfinite(effort) & (effort > 0), effort, np.inf) if on
+                           else np.full(self.n, np.inf))
+        if wanted is not None:
+            self.set_torque_limit(wanted)
+
+    def set_target_filter(self, time_constant=None, velocity_limit=None, angular_velocity_limit=None) -> None:
+        """Target-pose filter: time constant (s, >= 0, 0 = none), linear (m/s) and angular (rad/s) rate
+        limits (> 0, inf = none); None keeps a value. Switched off, a pending target applies at once."""
+        f = self.command_filter
+        f.set_target_filter(time_constant, velocity_limit, angular_velocity_limit)
+        if not f.filters_target and f.p_c is not None:
+            p, R = f.p_c, f.R_c
+            f.p_c = f.R_c = None
+            if self.p_d is not None:
+                self.p_d, self.R_d = p, R
+                self._target_version += 1
+
+    def set_stiffness_filter(self, time_constant=None, rate_limit=None, rotational_rate_limit=None) -> None:
+        """Stiffness filter: time constant (s, >= 0, 0 = none), translational (N/m/s) and rotational
+        (Nm/rad/s) rate limits (> 0, inf = none); None keeps a value. Switched off, a pending
+        stiffness applies at once."""
+        f = self.command_filter
+        f.set_stiffness_filter(time_constant, rate_limit, rotational_rate_limit)
+        if not f.filters_stiffness and f.K_c is not None:
+            K, f.K_c = f.K_c, None
+            self._apply_stiffness(K)
+
+    def set_null_space(self, stiffness=None, damping=None, rest=None) -> None:
+        """Null-space stiffness (Nm/rad) and damping (Nm s/rad) toward the rest posture (n rad; NaN: the
+        posture of the next cycle), dynamically consistent (:mod:`.null_space`); 7-DOF arms only."""
+        self.null_space.configure(stiffness, damping, rest)
+
+    def set_joint_limit_avoidance(self, margin=None, stiffness=None, damping=None) -> None:
+        """Repulsive torque inside ``margin`` (rad) of the URDF position limits: stiffness (Nm/rad) and
+        damping (Nm s/rad), one or n values (:mod:`.joint_limits`)."""
+        self.joint_limits.configure(margin, stiffness, damping)
 
     def set_torque_rate_limit(self, values) -> None:
         """Per-joint torque-rate limits (Nm/s, > 0; inf disables)."""
@@ -436,6 +506,11 @@ class CartesianStiffnessServo:
         if not distance <= 2.0 * self.reach:
             raise InputError('target.position', position, f'a point within {2.0 * self.reach:.3g} m of the arm base '
                              f'(twice its reach of {self.reach:.3g} m)', f'{distance:.6g} m away')
+        f = self.command_filter
+        if f.filters_target:
+            f.p_c, f.R_c = p, R            # p_d, R_d move toward it cycle by cycle (from the pose held)
+            return
+        f.p_c = f.R_c = None
         self.p_d, self.R_d = p, R
         self._target_version += 1
 
@@ -469,6 +544,19 @@ class CartesianStiffnessServo:
             'max_future_stamp': self.set_max_future_stamp,
             'position_margin': lambda v: self.set_state_limits(v, self.velocity_factor),
             'velocity_factor': lambda v: self.set_state_limits(self.position_margin, v),
+            'target_time_constant': lambda v: self.set_target_filter(time_constant=v),
+            'target_velocity_limit': lambda v: self.set_target_filter(velocity_limit=v),
+            'target_angular_velocity_limit': lambda v: self.set_target_filter(angular_velocity_limit=v),
+            'stiffness_time_constant': lambda v: self.set_stiffness_filter(time_constant=v),
+            'stiffness_rate_limit': lambda v: self.set_stiffness_filter(rate_limit=v),
+            'rotational_stiffness_rate_limit': lambda v: self.set_stiffness_filter(rotational_rate_limit=v),
+            'null_space_stiffness': lambda v: self.set_null_space(stiffness=v),
+            'null_space_damping': lambda v: self.set_null_space(damping=v),
+            'null_space_rest': lambda v: self.set_null_space(rest=v),
+            'joint_limit_margin': lambda v: self.set_joint_limit_avoidance(margin=v),
+            'joint_limit_stiffness': lambda v: self.set_joint_limit_avoidance(stiffness=v),
+            'joint_limit_damping': lambda v: self.set_joint_limit_avoidance(damping=v),
+            'cap_torque_at_effort_limit': self.set_effort_cap,
         }
         if name not in setters:
             raise InputError('parameter', name, 'one of ' + ', '.join(sorted(setters)))
@@ -530,15 +618,22 @@ class CartesianStiffnessServo:
             status.mode, status.reason = 'servo', ''
         return self._limit(raw, t)
 
-    def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray):
+    def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
         in the error frame, the elbow row and the IK target; returns (law, kin, gains, e, cycle)."""
         law, kin, gains = self.law, self.kin, self.gains
-        kin.update(q, qdot, inertia=law.needs_inertia, nle=law.needs_nle)
+        kin.update(q, qdot, inertia=law.needs_inertia or self.null_space.active, nle=law.needs_nle)
         self._last_q = q.copy()
         if self.p_d is None:                           # no target yet: hold where we are
             self.p_d, self.R_d = kin.p.copy(), kin.R.copy()
             self._target_version += 1
+        f = self.command_filter
+        dt = f.elapsed(t)
+        if f.p_c is not None:                          # smooth commands (command_filter.py)
+            self.p_d, self.R_d = f.step_pose(self.p_d, self.R_d, dt)
+            self._target_version += 1
+        if f.K_c is not None:
+            self._apply_stiffness(f.step_stiffness(self.gains.Kp, dt))
         e = pose_error(kin.p, kin.R, self.p_d, self.R_d, self.error_frame, out=self._e)
         self.status.error_clamped = self.limits.clamp_error(e)
         if self.error_frame == 'tool':
@@ -574,11 +669,12 @@ class CartesianStiffnessServo:
         return law, kin, gains, e, cycle
 
     def _servo(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
-        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot)
+        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot, t)
         np.dot(gains.Kp, e, out=self.wrench)
         raw = law.torque(cycle, gains)
         out = self._raw
         out[:] = raw
+        self._add_posture(out, cycle, False)
         if self._switch_pending:
             self._blend_offset = self._last_raw - out
             self._blend_start = t
@@ -591,6 +687,18 @@ class CartesianStiffnessServo:
                 out += (1.0 - s) * self._blend_offset
         self.status.blending = self._blend_offset is not None
         return out
+
+    def _add_posture(self, out: np.ndarray, cycle: Cycle, fast: bool) -> None:
+        """Add the null-space stiffness and the joint-limit torques (when on) to ``out`` in place."""
+        ns, jl = self.null_space, self.joint_limits
+        if ns.active:
+            torque = ns.torque_fast if fast else ns.torque
+            out += torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+        if jl.active:
+            tau = jl.torque(cycle.q, cycle.qdot)
+            if tau is not None:
+                out += tau
+            self.status.joint_limits = jl.inside
 
     def _fallback(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         out = self._raw
@@ -639,7 +747,7 @@ class CartesianStiffnessServo:
     def _servo_fast(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
         """:meth:`_servo` with fewer numpy calls: the per-joint tail (damping, gravity, friction) in
         plain floats, Kp e computed once for the law and the wrench."""
-        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot)
+        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot, t)
         wrench = np.dot(gains.Kp, e, out=self.wrench)
         fb = law.fast_feedback(cycle, gains, wrench).tolist()
         kv = law.fast_damping(gains)
@@ -672,6 +780,7 @@ class CartesianStiffnessServo:
 
     def _blend_fast(self, out: list, t: float) -> np.ndarray:
         raw = np.array(out)
+        self._add_posture(raw, self._cycle, True)
         if self._switch_pending:
             self._blend_offset = self._last_raw - raw
             self._blend_start = t

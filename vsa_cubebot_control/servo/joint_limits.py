@@ -1,0 +1,82 @@
+"""Joint-limit avoidance: a repulsive torque inside a margin of the URDF position limits.
+
+Inside the band of ``margin`` rad next to a limit, joint i gets a spring pushing it back out,
+plus damping of its velocity toward the limit:
+
+    below lower + margin:  tau_i = k_i (lower_i + margin - q_i) - d_i min(qdot_i, 0)
+    above upper - margin:  tau_i = -k_i (q_i - upper_i + margin) - d_i max(qdot_i, 0)
+
+It is not projected: it acts against the Cartesian task too, so that a target the arm can only
+reach beyond a limit does not drive the joint there. It holds the joint out of the limit against
+up to k_i x margin Nm of other torque (the spring's force at the limit). Joints without position
+limits in the URDF (continuous, lower >= upper) are left alone. Off while every k_i and d_i is 0.
+"""
+
+import math
+from typing import Optional
+
+import numpy as np
+
+from ..errors import InputError
+from .null_space import _per_joint
+from .robot_model import RobotModel
+
+
+class JointLimitAvoidance:
+    """Repulsive torque (Nm) inside ``margin`` (rad) of the URDF position limits."""
+
+    def __init__(self, robot: RobotModel):
+        n = robot.nv
+        self.n = n
+        self.names = robot.joint_names
+        self.lower, self.upper = robot.lower.copy(), robot.upper.copy()
+        self.bounded = np.isfinite(self.lower) & np.isfinite(self.upper) & (self.upper > self.lower)
+        self.margin = 0.1
+        self.stiffness = np.zeros(n)
+        self.damping = np.zeros(n)
+        self.active = False
+        self.inside = np.zeros(n, bool)         # joints inside the margin at the last cycle
+        self.tau = np.zeros(n)
+        self._set_band()
+
+    def _set_band(self) -> None:
+        self._lo = np.where(self.bounded, self.lower + self.margin, -np.inf)
+        self._hi = np.where(self.bounded, self.upper - self.margin, np.inf)
+
+    def configure(self, margin=None, stiffness=None, damping=None) -> None:
+        """Margin (rad, >= 0, below half of every bounded joint's range), stiffness (Nm/rad) and damping
+        (Nm s/rad) (one or n values >= 0); None keeps a value."""
+        if margin is not None:
+            try:
+                m = float(margin)
+            except (TypeError, ValueError):
+                m = math.nan
+            half = float(np.min((self.upper - self.lower)[self.bounded]) / 2) if self.bounded.any() else math.inf
+            if not (0 <= m < half):
+                raise InputError('joint_limit_margin', margin, f'a number in [0, {half:.4g}) rad (below half of '
+                                 'the smallest joint range)')
+            self.margin = m
+            self._set_band()
+        if stiffness is not None:
+            self.stiffness = _per_joint(stiffness, 'joint_limit_stiffness', self.n, 'Nm/rad')
+        if damping is not None:
+            self.damping = _per_joint(damping, 'joint_limit_damping', self.n, 'Nm s/rad')
+        self.active = bool(self.bounded.any() and (np.any(self.stiffness > 0) or np.any(self.damping > 0)))
+
+    def torque(self, q: np.ndarray, qdot: np.ndarray) -> Optional[np.ndarray]:
+        """Repulsive torque (Nm, the object's buffer), or None while no joint is inside its margin."""
+        below = q < self._lo
+        above = q > self._hi
+        inside = below | above
+        self.inside = inside
+        if not inside.any():
+            return None
+        tau = self.tau
+        tau[:] = 0.0
+        if below.any():
+            tau[below] = (self.stiffness[below] * (self._lo[below] - q[below])
+                          - self.damping[below] * np.minimum(qdot[below], 0.0))
+        if above.any():
+            tau[above] = (-self.stiffness[above] * (q[above] - self._hi[above])
+                          - self.damping[above] * np.maximum(qdot[above], 0.0))
+        return tau
