@@ -64,8 +64,10 @@ def make_servo(setup: ArmSetup, algorithm: str, stiffness: Sequence[float], fric
 
 
 def run_static(setup: ArmSetup, case: StaticCase, settle: float = 0.45, hold: float = 0.06,
-               progress: Optional[Callable[[str], None]] = None) -> StaticResult:
-    """Run the 12-offset procedure for one case and fit the stiffness."""
+               progress: Optional[Callable[[str], None]] = None,
+               configure: Optional[Callable[[CartesianStiffnessServo], None]] = None) -> StaticResult:
+    """Run the 12-offset procedure for one case and fit the stiffness; ``configure(servo)`` may set
+    more servo options first (e.g. null-space stiffness)."""
     period = setup.control_period
     q0 = setup.configurations[case.configuration]
     sim = TorqueArmSim(setup.robot, dt=physics_step_for(period), q0=q0,
@@ -74,6 +76,8 @@ def run_static(setup: ArmSetup, case: StaticCase, settle: float = 0.45, hold: fl
     p0, R0 = sim.clamp.p0.copy(), sim.clamp.R0.copy()
     desired = [case.kt] * 3 + [case.kr] * 3
     servo = make_servo(setup, case.algorithm, desired, case.friction)
+    if configure is not None:
+        configure(servo)
     servo.set_target(p0, R0)
     loop = ControlLoop(sim, servo.step, period)
     samples: List[np.ndarray] = []

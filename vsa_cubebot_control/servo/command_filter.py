@@ -26,8 +26,10 @@ import pinocchio as pin
 from ..errors import InputError
 
 #: Commanded and applied values closer than this are made equal (the transition has ended):
-#: positions (m), angles (rad), stiffness entries (relative to the largest commanded entry).
+#: positions (m) and angles (rad) ...
 SNAP = 1e-12
+#: ... and stiffness entries, relative to the largest commanded entry
+SNAP_STIFFNESS = 1e-9
 
 
 def _nonnegative(value, name: str, unit: str, allow_inf: bool = False) -> float:
@@ -163,7 +165,7 @@ class CommandFilter:
             if ratio > 1.0:
                 D /= ratio
         K_new = K + D
-        if np.abs(self.K_c - K_new).max() <= SNAP * max(np.abs(self.K_c).max(), 1.0):
+        if np.abs(self.K_c - K_new).max() <= SNAP_STIFFNESS * max(np.abs(self.K_c).max(), 1.0):
             K_new = self.K_c
             self.K_c = None
         return K_new
