@@ -60,7 +60,11 @@ CORE_PARAMETERS = (
     'algorithm', 'stiffness', 'joint_damping', 'damping_ratio', 'cartesian_damping', 'joint_space_damping',
     'error_frame', 'tool', 'reference', 'self_motion_stiffness', 'self_motion_damping', 'self_motion_target',
     'torque_limit', 'torque_rate_limit', 'max_translation_error', 'max_rotation_error', 'stale_timeout',
-    'max_future_stamp', 'position_margin', 'velocity_factor')
+    'max_future_stamp', 'position_margin', 'velocity_factor',
+    'target_time_constant', 'target_velocity_limit', 'target_angular_velocity_limit', 'stiffness_time_constant',
+    'stiffness_rate_limit', 'rotational_stiffness_rate_limit', 'null_space_stiffness', 'null_space_damping',
+    'null_space_rest', 'joint_limit_margin', 'joint_limit_stiffness', 'joint_limit_damping',
+    'cap_torque_at_effort_limit')
 
 
 class CartesianStiffnessServoNode:
@@ -147,6 +151,35 @@ class CartesianStiffnessServoNode:
                                   'more than this (rad) are non-physical -> fallback'),
             'velocity_factor': dp('velocity_factor', 3.0, description='joint velocities beyond this many times '
                                   'the URDF velocity limits are non-physical -> fallback'),
+            # smooth commands (servo/command_filter.py): all off by default
+            'target_time_constant': dp('target_time_constant', 0.0, description='first-order filter of target '
+                                       'pose changes, orientation on SO(3) (s, >= 0; 0 = none)'),
+            'target_velocity_limit': dp('target_velocity_limit', math.inf, description='rate limit of the '
+                                        'filtered target position (m/s, > 0; .inf = none)'),
+            'target_angular_velocity_limit': dp('target_angular_velocity_limit', math.inf, description='rate '
+                                                'limit of the filtered target orientation (rad/s, > 0; .inf = none)'),
+            'stiffness_time_constant': dp('stiffness_time_constant', 0.0, description='first-order filter of '
+                                          'stiffness changes (s, >= 0; 0 = none)'),
+            'stiffness_rate_limit': dp('stiffness_rate_limit', math.inf, description='rate limit of the '
+                                       'translational stiffness entries (N/m/s, > 0; .inf = none)'),
+            'rotational_stiffness_rate_limit': dp('rotational_stiffness_rate_limit', math.inf, description='rate '
+                                                  'limit of the rotational stiffness entries (Nm/rad/s, > 0; .inf = none)'),
+            # null-space stiffness (servo/null_space.py) and joint-limit avoidance (servo/joint_limits.py): off
+            'null_space_stiffness': dp('null_space_stiffness', [0.0] * n, description='joint stiffness toward '
+                                       'null_space_rest, projected into the dynamically consistent null space '
+                                       '(Nm/rad, one or n values >= 0; 0 = off; 7-DOF arms)'),
+            'null_space_damping': dp('null_space_damping', [0.0] * n, description='null-space joint damping '
+                                     '(Nm s/rad, one or n values >= 0)'),
+            'null_space_rest': dp('null_space_rest', [math.nan] * n, description='rest posture (rad, n values); '
+                                  'NaN = the posture of the first joint state'),
+            'joint_limit_margin': dp('joint_limit_margin', 0.1, description='joint-limit avoidance acts within '
+                                     'this distance of the URDF position limits (rad, >= 0)'),
+            'joint_limit_stiffness': dp('joint_limit_stiffness', [0.0] * n, description='repulsive stiffness '
+                                        'inside the margin (Nm/rad, one or n values >= 0; 0 = off)'),
+            'joint_limit_damping': dp('joint_limit_damping', [0.0] * n, description='damping of motion toward '
+                                      'the limit inside the margin (Nm s/rad, one or n values >= 0)'),
+            'cap_torque_at_effort_limit': dp('cap_torque_at_effort_limit', True, description='torque_limit is '
+                                             'capped at the URDF effort limits'),
         }
         # an invalid start value raises InputError; run_node logs it and exits with status 2
         self.servo = CartesianStiffnessServo(robot, friction=setup.compensation if friction else None,
@@ -202,6 +235,9 @@ class CartesianStiffnessServoNode:
         if name == 'self_motion_target' and (value is None or not math.isfinite(float(value))):
             return                                             # NaN: keep holding the current elbow angle
         self.servo.set_parameter(name, value)
+        if name in ('torque_limit', 'cap_torque_at_effort_limit') and self.servo.torque_limit_capped.any():
+            capped = [j for j, c in zip(self.joints, self.servo.torque_limit_capped) if c]
+            self.t.logger.warning('torque_limit capped at the URDF effort limits for ' + ', '.join(capped))
         if name == 'stale_timeout':                            # only once the core has accepted it
             self._stale_timeout = float(value)
         elif name == 'max_future_stamp':
@@ -359,6 +395,10 @@ class CartesianStiffnessServoNode:
                   ('algorithm', st.algorithm), ('blending', st.blending), ('error_clamped', st.error_clamped),
                   ('saturated_joints', ' '.join(j for j, s in zip(self.joints, st.saturated) if s)),
                   ('rate_limited_joints', ' '.join(j for j, s in zip(self.joints, st.rate_limited) if s)),
+                  ('joint_limit_joints', ' '.join(j for j, s in zip(self.joints, st.joint_limits) if s)),
+                  ('filtering', ' '.join(w for w, on in (('target', self.servo.command_filter.p_c is not None),
+                                                         ('stiffness', self.servo.command_filter.K_c is not None))
+                                         if on)),
                   ('cycles', self.cycles), ('fallback_cycles', self.fallback_cycles),
                   ('clamped_cycles', self.clamped_cycles), ('saturated_cycles', self.saturated_cycles),
                   ('bad_messages', self.bad_messages), ('future_stamps', self.future_stamps),
