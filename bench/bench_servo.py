@@ -7,6 +7,12 @@ nonlinear terms for laws that use M), interleaved cycle by cycle in the same run
 median <= 5x the bare kernels for every law (a ratio: it holds on any machine); the absolute goals of
 issue 6 (median under 50 us for (6), 100 us for (11)) are printed for the record. ``--reference`` also
 times the plain reference path (``fast=False``). The paper needed 50-60 ms for B alone.
+
+Issue 15 rows (``+filt``, ``+ns``, ``+jl``, ``+all``): the same cycle with the command filter in
+transition every cycle (target and stiffness, time constants 1 s so that neither arrives), the
+null-space stiffness on (the law then needs M: its bare kernels are the ones with computeAllTerms),
+joint-limit avoidance with a margin that puts one joint inside it, or all three. ``--no-features``
+skips them.
 """
 
 import argparse
@@ -25,6 +31,8 @@ from vsa_cubebot_control.servo.servo import CartesianStiffnessServo  # noqa: E40
 
 GOALS_US = {'jacobian_transpose': 50.0, 'dynamic_damping': 100.0}   # absolute goals of issue 6 (us)
 GOAL_RATIO = 5.0     # issue 13: law cycle median / bare Pinocchio kernels, measured side by side
+FEATURES = {'filt': ('filters',), 'ns': ('null_space',), 'jl': ('joint_limits',),
+            'all': ('filters', 'null_space', 'joint_limits')}
 
 
 def _trajectory(q0: np.ndarray, n: int) -> np.ndarray:
@@ -66,15 +74,30 @@ def bare_calls(robot, inertia: bool):
     return heavy if inertia else light
 
 
+def enable(servo, setup, features, q0) -> None:
+    """Turn on the issue-15 features of one bench row (see the module docstring)."""
+    if 'filters' in features:
+        servo.set_target_filter(time_constant=1.0, velocity_limit=0.5, angular_velocity_limit=1.0)
+        servo.set_stiffness_filter(time_constant=1.0, rate_limit=1e5, rotational_rate_limit=1e4)
+    if 'null_space' in features:
+        servo.set_null_space(stiffness=50.0, damping=5.0, rest=q0)
+    if 'joint_limits' in features:
+        robot = setup.robot
+        gap = np.minimum(q0 - robot.lower, robot.upper - q0)
+        servo.set_joint_limit_avoidance(margin=float(gap.min()) + 0.1, stiffness=100.0, damping=5.0)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cycles', type=int, default=3000)
     parser.add_argument('--reference', action='store_true', help='time the plain reference path (fast=False) too')
+    parser.add_argument('--no-features', action='store_true', help='skip the issue-15 rows (filters, null space, '
+                        'joint limits)')
     args = parser.parse_args(argv)
     paths = (True, False) if args.reference else (True,)
     print(f'servo cycle time, {args.cycles} cycles per entry, times in microseconds (one run, shared machine); '
           f'each law interleaved cycle by cycle with the bare Pinocchio kernels it needs')
-    print(f'{"arm":6} {"law":34} {"path":5} {"median":>7} {"p99":>7} {"bare med":>8} {"ratio":>6} '
+    print(f'{"arm":6} {"law":40} {"path":5} {"median":>7} {"p99":>7} {"bare med":>8} {"ratio":>6} '
           f'{"goal":>5} {"met":>4} {"abs goal":>8} {"med/abs":>7}')
     verdicts = []
     for arm_name in ('k1607', 'panda'):
@@ -82,36 +105,47 @@ def main(argv=None) -> int:
         q0 = setup.configurations['figure3']
         qs = _trajectory(q0, args.cycles)
         vs = np.gradient(qs, axis=0) * 100.0
-        entries = [(name, cls, 1) for name, cls in LAWS.items()] + [('dynamic_damping', LAWS['dynamic_damping'], 7)]
-        for name, cls, every in entries:
+        entries = [(name, cls, 1, '') for name, cls in LAWS.items()] + [('dynamic_damping', LAWS['dynamic_damping'], 7, '')]
+        if not args.no_features:
+            entries += [(name, LAWS[name], 1, f) for name in ('jacobian_transpose', 'dynamic_damping')
+                        for f in ('filt', 'ns', 'jl')]
+            entries += [(name, cls, 1, 'all') for name, cls in LAWS.items()]
+        for name, cls, every, feat in entries:
             for fast in paths:
                 servo = CartesianStiffnessServo(setup.robot, algorithm=name, stiffness=[5000] * 3 + [500] * 3,
                                                 joint_damping=setup.joint_damping, friction=setup.compensation,
                                                 torque_limit=[1e5] * 7, fast=fast)
                 if every > 1:
                     servo.set_damping_update_cycles(every)
+                features = FEATURES.get(feat, ())
+                enable(servo, setup, features, q0)
+                servo.step(q0, np.zeros(7), -0.001)            # the filters start from this cycle
                 servo.kin.update(q0)
                 servo.set_target(servo.kin.p + [0.01, 0.0, 0.0], servo.kin.R)
+                if 'filters' in features:
+                    servo.set_stiffness([15000] * 3 + [1500] * 3)
 
                 def cycle(q, v, i, servo=servo):
                     servo.step(q, v, i * 0.001)
-                bare = bare_calls(setup.robot, cls.needs_inertia or cls.needs_nle)
+                bare = bare_calls(setup.robot, cls.needs_inertia or cls.needs_nle or 'null_space' in features)
                 _time_pair(bare, cycle, qs[:300], vs[:300])                      # warm-up
                 tb, t = _time_pair(bare, cycle, qs, vs)
                 med, p99, ref = float(np.median(t)), float(np.percentile(t, 99)), float(np.median(tb))
                 ratio = med / ref
                 goal = GOALS_US.get(name) if every == 1 else None
-                label = name + ' (' + cls.equation + ')' + (f' B/{every}' if every > 1 else '')
+                label = name + ' (' + cls.equation + ')' + (f' B/{every}' if every > 1 else '') + (f' +{feat}' if feat else '')
                 met = 'yes' if ratio <= GOAL_RATIO else 'NO'
                 if fast:
                     verdicts.append(f'{arm_name} {label}: {ratio:.2f} (goal <= {GOAL_RATIO:.0f}) {met}')
-                print(f'{arm_name:6} {label:34} {"fast" if fast else "ref":5} {med:7.1f} {p99:7.1f} {ref:8.1f} '
+                print(f'{arm_name:6} {label:40} {"fast" if fast else "ref":5} {med:7.1f} {p99:7.1f} {ref:8.1f} '
                       f'{ratio:6.2f} {"<=" + format(GOAL_RATIO, ".0f"):>5} {met if fast else "":>4} '
                       f'{format(goal, ".0f") if goal else "-":>8} {format(med / goal, ".2f") if goal else "-":>7}',
                       flush=True)
     print('bare: computeJointJacobians + updateFramePlacement + getFrameJacobian + computeGeneralizedGravity '
           '(laws without M); the same with computeAllTerms for computeJointJacobians (laws with M)')
     print('B/7: B of (11) recomputed every 7th cycle (~53 ms at 133 Hz, the paper\'s update interval)')
+    print('+filt: target + stiffness filter in transition every cycle; +ns: null-space stiffness (bare with M); '
+          '+jl: joint-limit avoidance, one joint inside the margin; +all: the three together')
     print('paper: B of (11) alone took 50-60 ms per update on the 1990 NIST testbed')
     print('acceptance (issue 13): law cycle median <= 5x the bare Pinocchio kernels, every law, both arms (fast path):')
     for line in verdicts:

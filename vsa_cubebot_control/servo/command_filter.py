@@ -1,8 +1,8 @@
 """Smooth commands: a first-order filter and a rate limit on the target pose and the stiffness.
 
 The servo feeds every commanded target pose and Cartesian stiffness through a
-:class:`CommandFilter`; each cycle :meth:`CommandFilter.advance` moves the *applied* values
-(what the law sees) toward the *commanded* ones:
+:class:`CommandFilter`; each cycle moves the *applied* values (what the law sees) toward the
+*commanded* ones:
 
 - first order with time constant T (s): x += (1 - exp(-dt / T)) (x_c - x); T = 0: no filter;
 - orientation on SO(3): R <- R exp(a log(R^T R_c)) (geodesic, a slerp by a = 1 - exp(-dt/T));
@@ -12,6 +12,13 @@ The servo feeds every commanded target pose and Cartesian stiffness through a
   <= w_max dt (rad/s), stiffness: the step is scaled (the whole matrix by one factor, so it stays
   SPD) until every translational entry changes by <= k_t dt (N/m/s), every rotational one by
   <= k_r dt (Nm/rad/s) and every coupling entry by <= sqrt(k_t k_r) dt.
+
+With a fixed command every step stays on the straight line (position, stiffness) or the geodesic
+(orientation) from where the transition began to the command, so the filter state is one path
+parameter s in [0, 1] per quantity: x = x_0 + s (x_c - x_0), R = R_0 exp(s log(R_0^T R_c)), and
+each cycle s += min(a (1 - s), rate x dt / path length): a few float operations per cycle, the same
+numbers as the recursion above. A new command (or new filter settings) starts a new path from the
+applied value.
 
 Everything is off by default (T = 0, rates inf): the commanded values then apply at once, as
 without this filter. The filter holds no time source: the servo passes its cycle time.
@@ -70,6 +77,10 @@ class CommandFilter:
         self.p_c: Optional[np.ndarray] = None       # commanded target (None: none pending)
         self.R_c: Optional[np.ndarray] = None
         self.K_c: Optional[np.ndarray] = None       # commanded stiffness (None: none pending)
+        self._pose_path: Optional[tuple] = None     # (p_0, dp, length, R_0, w, angle) of the transition
+        self._s_p = self._s_R = 0.0
+        self._stiffness_path: Optional[tuple] = None   # (K_0, D, rate ratio, relative size) of the transition
+        self._s_K = 0.0
         self._last_t: Optional[float] = None
         self._block = np.full((6, 6), math.inf)     # per-entry rate (N/m/s, Nm/rad/s, coupling)
         self._rate_limited = False
@@ -97,6 +108,7 @@ class CommandFilter:
         if angular_velocity_limit is not None:
             self.target_angular_velocity_limit = _rate(angular_velocity_limit, 'target_angular_velocity_limit',
                                                        'rad/s')
+        self._pose_path = None                       # a new path from the applied target
 
     def set_stiffness_filter(self, time_constant=None, rate_limit=None, rotational_rate_limit=None) -> None:
         """Stiffness filter time constant (s, >= 0), translational (N/m/s) and rotational (Nm/rad/s) rate
@@ -113,6 +125,7 @@ class CommandFilter:
         self._block[:3, :3] = kt
         self._block[3:, 3:] = kr
         self._block[:3, 3:] = self._block[3:, :3] = math.sqrt(kt * kr)
+        self._stiffness_path = None                  # a new path from the applied stiffness
 
     @property
     def started(self) -> bool:
@@ -126,51 +139,71 @@ class CommandFilter:
         self._last_t = t
         return dt
 
+    def command_pose(self, p_c: np.ndarray, R_c: np.ndarray) -> None:
+        """A new commanded target; the path starts at the applied target of the next cycle."""
+        self.p_c, self.R_c = p_c, R_c
+        self._pose_path = None
+
+    def command_stiffness(self, K_c: np.ndarray) -> None:
+        """A new commanded stiffness; the path starts at the applied stiffness of the next cycle."""
+        self.K_c = K_c
+        self._stiffness_path = None
+
+    @staticmethod
+    def _advance(s: float, dt: float, tau: float, rate: float, length: float) -> float:
+        """Path parameter one cycle further: first order toward 1, then at most rate x dt / length."""
+        step = _gain(dt, tau) * (1.0 - s)
+        if length > 0.0 and step * length > rate * dt:
+            step = rate * dt / length
+        s += step
+        return 1.0 if (1.0 - s) * length <= SNAP or s >= 1.0 else s
+
     def step_pose(self, p: np.ndarray, R: np.ndarray, dt: float):
         """Applied target (p, R) one cycle of dt s further toward the commanded one; returns the new
         (p, R) (new arrays) or None when nothing is pending."""
         if self.p_c is None:
             return None
-        dp = self.p_c - p
-        w = pin.log3(R.T @ self.R_c)                 # rotation still to go, in the applied frame
-        a = _gain(dt, self.target_time_constant)
-        dp *= a
-        w *= a
-        dist = math.sqrt(float(dp @ dp))
-        limit = self.target_velocity_limit * dt
-        if dist > limit:
-            dp *= limit / dist
-        ang = math.sqrt(float(w @ w))
-        limit = self.target_angular_velocity_limit * dt
-        if ang > limit:
-            w *= limit / ang
-        p_new = p + dp
-        R_new = R @ pin.exp3(w)
-        left = self.p_c - p_new
-        if math.sqrt(float(left @ left)) <= SNAP and np.linalg.norm(pin.log3(R_new.T @ self.R_c)) <= SNAP:
-            p_new, R_new = self.p_c, self.R_c        # arrived: exactly the command from now on
-            self.p_c = self.R_c = None
-        return p_new, R_new
+        if self._pose_path is None:
+            dp = self.p_c - p
+            w = pin.log3(R.T @ self.R_c)             # rotation to go, in the applied frame
+            self._pose_path = (p, dp, math.sqrt(float(dp @ dp)), R, w, math.sqrt(float(w @ w)))
+            self._s_p = self._s_R = 0.0
+        p0, dp, length, R0, w, angle = self._pose_path
+        self._s_p = self._advance(self._s_p, dt, self.target_time_constant, self.target_velocity_limit, length)
+        self._s_R = self._advance(self._s_R, dt, self.target_time_constant, self.target_angular_velocity_limit,
+                                  angle)
+        if self._s_p == 1.0 and self._s_R == 1.0:    # arrived: exactly the command from now on
+            out = self.p_c, self.R_c
+            self.p_c = self.R_c = self._pose_path = None
+            return out
+        return p0 + self._s_p * dp, R0 @ pin.exp3(self._s_R * w)
 
     def step_stiffness(self, K: np.ndarray, dt: float) -> Optional[np.ndarray]:
         """Applied stiffness one cycle further toward the commanded one (a new SPD array), or None."""
         if self.K_c is None:
             return None
-        D = self.K_c - K
-        D *= _gain(dt, self.stiffness_time_constant)
-        if self._rate_limited:
-            if dt <= 0.0:
-                return K
-            ratio = float((np.abs(D) / (self._block * dt)).max())    # inf rate -> 0: unlimited entry
-            if ratio > 1.0:
-                D /= ratio
-        K_new = K + D
-        if np.abs(self.K_c - K_new).max() <= SNAP_STIFFNESS * max(np.abs(self.K_c).max(), 1.0):
+        if self._stiffness_path is None:
+            D = self.K_c - K
+            # the path's length in seconds at the rate limits: the largest |D_ij| / rate_ij
+            ratio = float((np.abs(D) / self._block).max()) if self._rate_limited else 0.0
+            size = float(np.abs(D).max()) / max(float(np.abs(self.K_c).max()), 1.0)
+            self._stiffness_path = (K, D, ratio, size)
+            self._s_K = 0.0
+        K0, D, ratio, size = self._stiffness_path
+        s = self._s_K
+        step = _gain(dt, self.stiffness_time_constant) * (1.0 - s)
+        if ratio > 0.0 and step * ratio > dt:
+            step = dt / ratio
+        s += step
+        if (1.0 - s) * size <= SNAP_STIFFNESS or s >= 1.0:
             K_new = self.K_c
-            self.K_c = None
-        return K_new
+            self.K_c = self._stiffness_path = None
+            return K_new
+        self._s_K = s
+        return K0 + s * D
 
     def reset(self) -> None:
         """Forget pending commands and the cycle time (the next cycle starts a new transition)."""
         self.p_c = self.R_c = self.K_c = None
+        self._pose_path = self._stiffness_path = None
         self._last_t = None

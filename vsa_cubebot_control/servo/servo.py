@@ -287,13 +287,17 @@ class CartesianStiffnessServo:
         K = stiffness_matrix(values)
         f = self.command_filter
         if f.filters_stiffness and f.started:
-            f.K_c = K
+            f.command_stiffness(K)
             return
         f.K_c = None
         self._apply_stiffness(K)
 
-    def _apply_stiffness(self, K: np.ndarray) -> None:
+    def _apply_stiffness(self, K: np.ndarray, lazy: bool = False) -> None:
+        """Kp = K; the damping of law (8) now, or (``lazy``, the filter's cycles) when law (8) runs."""
         self.gains.Kp = K
+        self._damping_stale = lazy
+        if lazy:
+            return
         w, V = np.linalg.eigh(self.gains.Kp)     # (8): Kv = 2 zeta sqrt(Kp) (unit-mass decoupled dynamics)
         self.gains.operational_damping = (V * (2 * self.gains.zeta * np.sqrt(np.clip(w, 0, None)))) @ V.T
 
@@ -508,7 +512,7 @@ class CartesianStiffnessServo:
                              f'(twice its reach of {self.reach:.3g} m)', f'{distance:.6g} m away')
         f = self.command_filter
         if f.filters_target:
-            f.p_c, f.R_c = p, R            # p_d, R_d move toward it cycle by cycle (from the pose held)
+            f.command_pose(p, R)           # p_d, R_d move toward it cycle by cycle (from the pose held)
             return
         f.p_c = f.R_c = None
         self.p_d, self.R_d = p, R
@@ -633,7 +637,9 @@ class CartesianStiffnessServo:
             self.p_d, self.R_d = f.step_pose(self.p_d, self.R_d, dt)
             self._target_version += 1
         if f.K_c is not None:
-            self._apply_stiffness(f.step_stiffness(self.gains.Kp, dt))
+            self._apply_stiffness(f.step_stiffness(self.gains.Kp, dt), lazy=True)
+        if self._damping_stale and law.name == 'operational_space':   # (8) uses 2 zeta sqrt(Kp)
+            self._apply_stiffness(self.gains.Kp)
         e = pose_error(kin.p, kin.R, self.p_d, self.R_d, self.error_frame, out=self._e)
         self.status.error_clamped = self.limits.clamp_error(e)
         if self.error_frame == 'tool':
