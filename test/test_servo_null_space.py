@@ -7,6 +7,8 @@ projector formed explicitly) to 1e-12 on random states, with every new feature o
 """
 
 import math
+import zlib
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -21,16 +23,44 @@ from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 from vsa_cubebot_control.sim.torque_arm import ControlLoop, TorqueArmSim, physics_step_for
 
 ARMS = {name: load_arm(name) for name in ('k1607', 'panda')}
+SEEDS = 3
 PATHS = pytest.mark.parametrize('fast', [True, False], ids=['fast', 'reference'])
+
+
+def _exact_null_space_torque(J, M, t0) -> np.ndarray:
+    """tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 in exact rational arithmetic (the oracle)."""
+    def mat(a):
+        return [[Fraction(float(x)) for x in row] for row in np.atleast_2d(a)]
+
+    def mul(A, B):
+        return [[sum(A[i][k] * B[k][j] for k in range(len(B))) for j in range(len(B[0]))] for i in range(len(A))]
+
+    def solve(A, B):                                   # Gauss-Jordan, exact
+        n = len(A)
+        W = [A[i][:] + B[i][:] for i in range(n)]
+        for c in range(n):
+            r = next(r for r in range(c, n) if W[r][c] != 0)
+            W[c], W[r] = W[r], W[c]
+            W[c] = [x / W[c][c] for x in W[c]]
+            for r in range(n):
+                if r != c and W[r][c] != 0:
+                    f = W[r][c]
+                    W[r] = [x - f * y for x, y in zip(W[r], W[c])]
+        return [row[n:] for row in W]
+    Jf, Mf, tf = mat(J), mat(M), mat(np.reshape(t0, (-1, 1)))
+    JT = [list(r) for r in zip(*Jf)]
+    z = solve(mul(Jf, solve(Mf, JT)), mul(Jf, solve(Mf, tf)))
+    return np.array([float(a[0] - b[0]) for a, b in zip(tf, mul(JT, z))])
 
 
 @pytest.mark.parametrize('arm', sorted(ARMS))
 def test_null_space_torque_does_not_accelerate_the_tool(arm):
-    """J M^-1 tau_ns = 0 (dynamically consistent), tau_ns != 0, and both implementations agree."""
+    """J M^-1 tau_ns = 0 (dynamically consistent), tau_ns != 0, and both implementations (explicit
+    projector, Cholesky solves) equal the exact rational-arithmetic torque."""
     robot = ARMS[arm].robot
     kin = Kinematics(robot, fast=False)
     rng = np.random.default_rng(11)
-    for _ in range(20):
+    for _ in range(6):
         q = rng.uniform(robot.lower, robot.upper) * 0.8
         kin.update(q, inertia=True)
         ns = NullSpaceStiffness(7)
@@ -39,9 +69,11 @@ def test_null_space_torque_does_not_accelerate_the_tool(arm):
         ref = ns.torque(q, qdot, kin.J, kin.M).copy()
         fast = ns.torque_fast(q, qdot, kin.J, kin.M)
         t0 = ns.stiffness * (ns.rest - q) - ns.damping * qdot
-        # the reference forms two inverses and N: agreement to rounding x the conditioning of M and
-        # J M^-1 J^T (~1e-13 of tau_0 here); the servo-level test below holds the whole torque to 1e-12
-        assert np.abs(fast - ref).max() <= 1e-11 * np.abs(t0).max()
+        exact = _exact_null_space_torque(kin.J, kin.M, t0)
+        # tau_ns = tau_0 - (a term of the size of tau_0): rounding is relative to tau_0, times the
+        # conditioning of M and J M^-1 J^T
+        for got in (ref, fast):
+            assert np.abs(got - exact).max() <= 1e-11 * np.abs(t0).max()
         assert np.linalg.norm(ref) > 1e-3 * np.linalg.norm(t0)
         accel = kin.J @ np.linalg.solve(kin.M, ref)
         assert np.abs(accel).max() <= 1e-9 * np.abs(np.linalg.solve(kin.M, t0)).max()
@@ -80,10 +112,15 @@ def _six_dof_urdf() -> str:
 
 @pytest.mark.parametrize('arm', sorted(ARMS))
 @pytest.mark.parametrize('law', sorted(LAWS))
-def test_fast_path_equals_reference_with_every_new_feature_on(arm, law):
-    """As test_servo_fast_path.py, with null-space stiffness, joint limits, filters and the cap on."""
+@pytest.mark.parametrize('seed', range(SEEDS))
+def test_fast_path_equals_reference_with_every_new_feature_on(arm, law, seed):
+    """As test_servo_fast_path.py, with null-space stiffness, joint limits, filters and the cap on: the
+    torques agree to 1e-12 of the torque, plus 1e-11 of the null-space spring's joint torque tau_0 (the
+    projection subtracts a term of tau_0's size; near the joint limits Panda's J M^-1 J^T is badly
+    conditioned, and the two factorisations then differ by up to ~3e-11 Nm; both are within that of
+    the exact torque, see the test above)."""
     setup = ARMS[arm]
-    rng = np.random.default_rng(hash((arm, law)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(f"{arm} {law} {seed}".encode()))
     q0 = setup.configurations['figure3']
     servos = []
     for fast in (True, False):
@@ -97,7 +134,7 @@ def test_fast_path_equals_reference_with_every_new_feature_on(arm, law):
         s.set_stiffness_filter(time_constant=0.01, rate_limit=2e5, rotational_rate_limit=2e4)
         servos.append(s)
     t = 0.0
-    inside_seen = False
+    inside_seen, servoing = False, 0
     for k in range(15):
         # configurations near the limits now and then (inside the margin), random velocities
         q = q0 + rng.uniform(-0.3, 0.3, 7)
@@ -114,11 +151,15 @@ def test_fast_path_equals_reference_with_every_new_feature_on(arm, law):
                 s.set_stiffness(K)
         t += 0.001
         taus = [s.step(q, qdot, t) for s in servos]
-        assert servos[0].status.mode == servos[1].status.mode == 'servo', servos[1].status.reason
-        assert np.abs(taus[0] - taus[1]).max() <= 1e-12 * max(np.abs(taus[1]).max(), 1e-300), k
+        fast, ref = servos
+        assert fast.status.mode == ref.status.mode and fast.status.reason == ref.status.reason
+        servoing += ref.status.mode == 'servo'
+        ns = ref.null_space
+        t0 = np.abs(ns.stiffness * (ns.rest - q) - ns.damping * qdot).max()
+        assert np.abs(taus[0] - taus[1]).max() <= 1e-12 * np.abs(taus[1]).max() + 1e-11 * t0, k
         assert np.array_equal(servos[0].status.joint_limits, servos[1].status.joint_limits)
         inside_seen |= bool(servos[0].status.joint_limits.any())
-    assert inside_seen
+    assert inside_seen and servoing >= 10            # (2) falls back where IK cannot reach the target
 
 
 @pytest.mark.slow

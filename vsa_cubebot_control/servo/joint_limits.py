@@ -36,12 +36,14 @@ class JointLimitAvoidance:
         self.damping = np.zeros(n)
         self.active = False
         self.inside = np.zeros(n, bool)         # joints inside the margin at the last cycle
-        self.tau = np.zeros(n)
+        self._was_inside = False
+        self._k, self._d = self.stiffness.tolist(), self.damping.tolist()
         self._set_band()
 
     def _set_band(self) -> None:
         self._lo = np.where(self.bounded, self.lower + self.margin, -np.inf)
         self._hi = np.where(self.bounded, self.upper - self.margin, np.inf)
+        self._bands = list(zip(self._lo.tolist(), self._hi.tolist()))
 
     def configure(self, margin=None, stiffness=None, damping=None) -> None:
         """Margin (rad, >= 0, below half of every bounded joint's range), stiffness (Nm/rad) and damping
@@ -62,21 +64,30 @@ class JointLimitAvoidance:
         if damping is not None:
             self.damping = _per_joint(damping, 'joint_limit_damping', self.n, 'Nm s/rad')
         self.active = bool(self.bounded.any() and (np.any(self.stiffness > 0) or np.any(self.damping > 0)))
+        self._k, self._d = self.stiffness.tolist(), self.damping.tolist()
 
     def torque(self, q: np.ndarray, qdot: np.ndarray) -> Optional[np.ndarray]:
-        """Repulsive torque (Nm, the object's buffer), or None while no joint is inside its margin."""
-        below = q < self._lo
-        above = q > self._hi
-        inside = below | above
-        self.inside = inside
-        if not inside.any():
+        """Repulsive torque (Nm, a new array), or None while no joint is inside its margin."""
+        ql = q.tolist()
+        for x, (lo, hi) in zip(ql, self._bands):       # plain floats: the usual case is a quick "none"
+            if x < lo or x > hi:
+                break
+        else:
+            if self._was_inside:
+                self.inside = np.zeros(self.n, bool)
+                self._was_inside = False
             return None
-        tau = self.tau
-        tau[:] = 0.0
-        if below.any():
-            tau[below] = (self.stiffness[below] * (self._lo[below] - q[below])
-                          - self.damping[below] * np.minimum(qdot[below], 0.0))
-        if above.any():
-            tau[above] = (-self.stiffness[above] * (q[above] - self._hi[above])
-                          - self.damping[above] * np.maximum(qdot[above], 0.0))
-        return tau
+        out, inside = [], []
+        for x, v, (lo, hi), k, d in zip(ql, qdot.tolist(), self._bands, self._k, self._d):
+            if x < lo:
+                out.append(k * (lo - x) - d * (v if v < 0.0 else 0.0))
+                inside.append(True)
+            elif x > hi:
+                out.append(-k * (x - hi) - d * (v if v > 0.0 else 0.0))
+                inside.append(True)
+            else:
+                out.append(0.0)
+                inside.append(False)
+        self.inside = np.array(inside)
+        self._was_inside = True
+        return np.array(out)

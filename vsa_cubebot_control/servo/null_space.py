@@ -42,6 +42,8 @@ class NullSpaceStiffness:
         self.stiffness = np.zeros(n)
         self.damping = np.zeros(n)
         self.rest: Optional[np.ndarray] = None     # None: the posture of the first cycle
+        self._k, self._d = [0.0] * n, [0.0] * n
+        self._rest_list: Optional[list] = None
         self.active = False
         self.tau = np.zeros(n)
         self._t0 = np.zeros(n)
@@ -64,6 +66,8 @@ class NullSpaceStiffness:
             else:
                 self.rest = r
         self.stiffness, self.damping = k, d
+        self._k, self._d = k.tolist(), d.tolist()
+        self._rest_list = None
         self.active = bool(np.any(k > 0) or np.any(d > 0))
 
     def _tau0(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
@@ -85,19 +89,23 @@ class NullSpaceStiffness:
         return self.tau
 
     def torque_fast(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> np.ndarray:
-        """:meth:`torque` as tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 from one Cholesky factor of M."""
-        t0 = self._tau0(q, qdot)
+        """:meth:`torque` as tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 from one Cholesky factor of M
+        (tau_0 in plain floats; 6 LAPACK / BLAS calls)."""
+        if self.rest is None:
+            self.rest = q.copy()
+            self._rest_list = self.rest.tolist()
+        elif self._rest_list is None:
+            self._rest_list = self.rest.tolist()
+        t0 = [k * (r - x) - d * v for k, r, x, d, v in
+              zip(self._k, self._rest_list, q.tolist(), self._d, qdot.tolist())]
         L, info = lapack.dpotrf(M, lower=1)
         if info != 0:
             raise np.linalg.LinAlgError(f'joint inertia matrix not positive definite (dpotrf info {info})')
-        rhs = np.empty((self.n, 7))
-        rhs[:, :6] = J.T
-        rhs[:, 6] = t0
-        X, _ = lapack.dpotrs(L, rhs, lower=1)                # [M^-1 J^T, M^-1 tau_0]
-        Y = J @ X                                            # [J M^-1 J^T, J M^-1 tau_0]
+        X, _ = lapack.dpotrs(L, np.column_stack((J.T, t0)), lower=1)   # [M^-1 J^T, M^-1 tau_0]
+        Y = J @ X                                                       # [J M^-1 J^T, J M^-1 tau_0]
         _, z, info = lapack.dposv(Y[:, :6], Y[:, 6], lower=1)
         if info != 0:
             raise np.linalg.LinAlgError(f'J M^-1 J^T not positive definite (dposv info {info})')
-        np.dot(J.T, z, out=self.tau)
-        np.subtract(t0, self.tau, out=self.tau)
-        return self.tau
+        tau = np.array(t0)
+        tau -= J.T @ z
+        return tau
