@@ -37,3 +37,18 @@ cartesian_stiffness_servo:
     max_future_stamp: 0.01          # s: joint states stamped further ahead of this node's clock are rejected
     position_margin: 0.2            # rad beyond the URDF joint limits -> non-physical -> fallback
     velocity_factor: 3.0            # x the URDF velocity limits -> non-physical -> fallback
+    # smooth commands, null-space stiffness, joint limits (doc/servo_nodes.md "Smooth commands"): off
+    # unless set, e.g.
+    # target_time_constant: 0.2                # s, first order (orientation on the SO(3) geodesic)
+    # target_velocity_limit: 0.2               # m/s
+    # target_angular_velocity_limit: 0.5       # rad/s
+    # stiffness_time_constant: 0.2             # s
+    # stiffness_rate_limit: 30000.0            # N/m/s
+    # rotational_stiffness_rate_limit: 3000.0  # Nm/rad/s
+    # null_space_stiffness: [20.0, 20.0, 20.0, 20.0, 5.0, 5.0, 5.0]   # Nm/rad toward null_space_rest
+    # null_space_damping: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]         # Nm s/rad
+    # null_space_rest: [0.0, -1.831235, 0.0, -1.268572, 0.0, 1.529010, 0.0]   # rad; unset = first joint state
+    # joint_limit_margin: 0.1                  # rad
+    # joint_limit_stiffness: [1000.0, 1000.0, 500.0, 500.0, 200.0, 200.0, 100.0]   # Nm/rad inside the margin
+    # joint_limit_damping: [50.0, 50.0, 20.0, 20.0, 5.0, 5.0, 2.0]    # Nm s/rad
+    # cap_torque_at_effort_limit: true         # torque_limit capped at the URDF effort limits

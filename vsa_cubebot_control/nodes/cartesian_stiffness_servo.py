@@ -29,7 +29,14 @@ and extra joints are not used), missing velocities, a non-physical state (beyond
 position limits by ``position_margin`` or beyond ``velocity_factor`` x the URDF velocity limits),
 or a failing law -> gravity compensation plus joint
 damping only (the core's ``fallback``), reported on /diagnostics (level WARN) and in the log.
-Published torques are always finite and within ``torque_limit``.
+Published torques are always finite and within ``torque_limit`` (capped at the URDF effort limits
+unless ``cap_torque_at_effort_limit`` is false).
+
+Smooth commands, null-space stiffness and joint-limit avoidance (all off by default; the core's
+command_filter.py, null_space.py, joint_limits.py): target and stiffness changes through a
+first-order filter + rate limit (``target_*``, ``stiffness_*`` parameters), a dynamically consistent
+null-space spring toward ``null_space_rest``, a repulsive torque within ``joint_limit_margin`` of the
+URDF position limits.
 """
 
 import math
