@@ -246,7 +246,7 @@ class CartesianStiffnessServo:
         self._blend_start = 0.0
         self._switch_pending = False
         self.status = ServoStatus(algorithm=self.law.name, saturated=np.zeros(n, bool),
-                                  rate_limited=np.zeros(n, bool))
+                                  rate_limited=np.zeros(n, bool), joint_limits=np.zeros(n, bool))
         if self.fast:
             self._servo = self._servo_fast
             self._limit = self._limit_fast
@@ -705,6 +705,8 @@ class CartesianStiffnessServo:
             if tau is not None:
                 out += tau
             self.status.joint_limits = jl.inside
+        elif self.status.joint_limits.any():          # switched off: no joint is held any more
+            self.status.joint_limits = np.zeros(self.n, bool)
 
     def _fallback(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         out = self._raw
