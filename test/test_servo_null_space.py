@@ -163,12 +163,14 @@ def test_fast_path_equals_reference_with_every_new_feature_on(arm, law, seed):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize('algorithm', ['jacobian_transpose', 'dynamic_damping'])
-def test_nist_static_stiffness_unchanged_with_null_space_stiffness(algorithm):
-    """The paper's static test (K-1607 on the pedestal, no friction): the fitted 6x6 stiffness with a
-    null-space stiffness of 100 Nm/rad toward the start posture equals the one without within 1 %."""
+@pytest.mark.parametrize('algorithm, friction', [('jacobian_transpose', False), ('dynamic_damping', False),
+                                                 ('jacobian_transpose', True)])
+def test_nist_static_stiffness_unchanged_with_null_space_stiffness(algorithm, friction):
+    """The paper's static test (K-1607 on the pedestal; without friction, and with the paper's
+    stiction): the fitted 6x6 stiffness with a null-space stiffness of 100 Nm/rad toward the start
+    posture equals the one without within 1 %."""
     setup = ARMS['k1607']
-    case = StaticCase(algorithm, 5000, 500, 'figure3', friction=False)
+    case = StaticCase(algorithm, 5000, 500, 'figure3', friction=friction)
     base = run_static(setup, case)
 
     def null_space_on(servo):
@@ -176,7 +178,8 @@ def test_nist_static_stiffness_unchanged_with_null_space_stiffness(algorithm):
     on = run_static(setup, case, configure=null_space_on)
     assert np.allclose(np.diag(on.fitted) / np.diag(base.fitted), 1.0, atol=0.01)
     assert np.abs(on.fitted - base.fitted).max() <= 0.01 * 500          # every entry, off-diagonal too
-    assert np.allclose(on.ratio(), 1.0, atol=0.01)                       # and still the desired one
+    if not friction:
+        assert np.allclose(on.ratio(), 1.0, atol=0.01)                   # and still the desired one
 
 
 @PATHS
