@@ -1,7 +1,8 @@
 # Parameters of node cartesian_stiffness_servo (ROS 2 parameter YAML). SI units.
 # Defaults: Robotics Research K-1607 and the seed-001 dynamic-test gains (sec. 6): translational
 # stiffness 12000 N/m, rotational 1200 Nm/rad, self-motion 2000 Nm/rad / 50 Nm s/rad, zeta 0.7071,
-# the paper's joint velocity gains. See doc/servo_nodes.md for every parameter and its range.
+# the paper's joint velocity gains. Every parameter, its range and unit: msg_docs/parameters/
+# cartesian_stiffness_servo.md (generated from servo/parameters.py, which test_params_servo.py checks this file against).
 cartesian_stiffness_servo:
   ros__parameters:
     arm: k1607                      # read-only: k1607 | panda | a section of arm_config
@@ -23,6 +24,7 @@ cartesian_stiffness_servo:
     damping_ratio: 0.7071
     cartesian_damping: [400.0, 400.0, 400.0, 40.0, 40.0, 40.0]       # N s/m, Nm s/rad (law 9)
     joint_space_damping: 20.0       # 1/s (law 2)
+    damping_update_cycles: 1        # B of law (11) every n cycles
     error_frame: world              # world | tool
     tool: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]        # x y z (m) roll pitch yaw (rad)
     reference: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -38,17 +40,17 @@ cartesian_stiffness_servo:
     position_margin: 0.2            # rad beyond the URDF joint limits -> non-physical -> fallback
     velocity_factor: 3.0            # x the URDF velocity limits -> non-physical -> fallback
     # smooth commands, null-space stiffness, joint limits (doc/servo_nodes.md "Smooth commands"): off
-    # unless set, e.g.
-    # target_time_constant: 0.2                # s, first order (orientation on the SO(3) geodesic)
-    # target_velocity_limit: 0.2               # m/s
-    # target_angular_velocity_limit: 0.5       # rad/s
-    # stiffness_time_constant: 0.2             # s
-    # stiffness_rate_limit: 30000.0            # N/m/s
-    # rotational_stiffness_rate_limit: 3000.0  # Nm/rad/s
-    # null_space_stiffness: [20.0, 20.0, 20.0, 20.0, 5.0, 5.0, 5.0]   # Nm/rad toward null_space_rest
-    # null_space_damping: [5.0, 5.0, 5.0, 5.0, 1.0, 1.0, 1.0]         # Nm s/rad
-    # null_space_rest: [0.0, -1.831235, 0.0, -1.268572, 0.0, 1.529010, 0.0]   # rad; unset = first joint state
-    # joint_limit_margin: 0.1                  # rad
-    # joint_limit_stiffness: [1000.0, 1000.0, 500.0, 500.0, 200.0, 200.0, 100.0]   # Nm/rad inside the margin
-    # joint_limit_damping: [50.0, 50.0, 20.0, 20.0, 5.0, 5.0, 2.0]    # Nm s/rad
-    # cap_torque_at_effort_limit: true         # torque_limit capped at the URDF effort limits
+    target_time_constant: 0.0       # s, first order (orientation on the SO(3) geodesic); e.g. 0.2
+    target_velocity_limit: .inf     # m/s; e.g. 0.2
+    target_angular_velocity_limit: .inf   # rad/s; e.g. 0.5
+    stiffness_time_constant: 0.0    # s; e.g. 0.2
+    stiffness_rate_limit: .inf      # N/m/s; e.g. 30000.0
+    rotational_stiffness_rate_limit: .inf   # Nm/rad/s; e.g. 3000.0
+    null_space_stiffness: [0.0]     # Nm/rad toward the rest posture (one value or one per joint); e.g. [20.0]
+    null_space_damping: [0.0]       # Nm s/rad
+    null_space_rest_is_start: true  # rest posture = the first joint state's (false: null_space_rest)
+    null_space_rest: [0.0]          # rad, one value or one per joint
+    joint_limit_margin: 0.1         # rad from the URDF position limits
+    joint_limit_stiffness: [0.0]    # Nm/rad inside the margin; e.g. [1000.0, 1000.0, 500.0, 500.0, 200.0, 200.0, 100.0]
+    joint_limit_damping: [0.0]      # Nm s/rad
+    cap_torque_at_effort_limit: true   # torque_limit capped at the URDF effort limits

@@ -289,14 +289,14 @@ def test_nodes_exit_2_on_a_bad_arm_config(tmp_path):
 #: with their (feature-off) defaults
 NEW = {'target_time_constant': 0.0, 'target_velocity_limit': math.inf, 'target_angular_velocity_limit': math.inf,
        'stiffness_time_constant': 0.0, 'stiffness_rate_limit': math.inf, 'rotational_stiffness_rate_limit': math.inf,
-       'null_space_stiffness': [0.0] * 7, 'null_space_damping': [0.0] * 7, 'joint_limit_margin': 0.1,
-       'joint_limit_stiffness': [0.0] * 7, 'joint_limit_damping': [0.0] * 7, 'cap_torque_at_effort_limit': True}
+       'null_space_stiffness': [0.0], 'null_space_damping': [0.0], 'null_space_rest_is_start': True,
+       'null_space_rest': [0.0], 'joint_limit_margin': 0.1, 'joint_limit_stiffness': [0.0],
+       'joint_limit_damping': [0.0], 'cap_torque_at_effort_limit': True}
 
 
 def test_new_parameters_are_declared_off(node):
     for name, default in NEW.items():
         assert node.t.get_parameter(name) == default, name
-    assert all(math.isnan(v) for v in node.t.get_parameter('null_space_rest'))
     servo = node.servo
     assert not servo.command_filter.filters_target and not servo.command_filter.filters_stiffness
     assert not servo.null_space.active and not servo.joint_limits.active

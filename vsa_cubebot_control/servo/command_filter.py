@@ -30,33 +30,13 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InputError
+from .parameters import PARAMETERS
 
 #: Commanded and applied values closer than this are made equal (the transition has ended):
 #: positions (m) and angles (rad) ...
 SNAP = 1e-12
 #: ... and stiffness entries, relative to the largest commanded entry
 SNAP_STIFFNESS = 1e-9
-
-
-def _nonnegative(value, name: str, unit: str, allow_inf: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not v >= 0 or (math.isinf(v) and not allow_inf):
-        raise InputError(name, value, f'a number >= 0 ({unit})' + ('' if allow_inf else ', finite'))
-    return v
-
-
-def _rate(value, name: str, unit: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        v = math.nan
-    if not v > 0:
-        raise InputError(name, value, f'a number > 0 ({unit}; .inf disables)')
-    return v
 
 
 def _gain(dt: float, tau: float) -> float:
@@ -102,24 +82,24 @@ class CommandFilter:
         """Target filter time constant (s, >= 0; 0 = none), linear (m/s) and angular (rad/s) rate limits
         (> 0, inf = none); None keeps a value."""
         if time_constant is not None:
-            self.target_time_constant = _nonnegative(time_constant, 'target_time_constant', 's')
+            self.target_time_constant = PARAMETERS.check('target_time_constant', time_constant)
         if velocity_limit is not None:
-            self.target_velocity_limit = _rate(velocity_limit, 'target_velocity_limit', 'm/s')
+            self.target_velocity_limit = PARAMETERS.check('target_velocity_limit', velocity_limit)
         if angular_velocity_limit is not None:
-            self.target_angular_velocity_limit = _rate(angular_velocity_limit, 'target_angular_velocity_limit',
-                                                       'rad/s')
+            self.target_angular_velocity_limit = PARAMETERS.check('target_angular_velocity_limit',
+                                                                  angular_velocity_limit)
         self._pose_path = None                       # a new path from the applied target
 
     def set_stiffness_filter(self, time_constant=None, rate_limit=None, rotational_rate_limit=None) -> None:
         """Stiffness filter time constant (s, >= 0), translational (N/m/s) and rotational (Nm/rad/s) rate
         limits (> 0, inf = none); None keeps a value."""
         if time_constant is not None:
-            self.stiffness_time_constant = _nonnegative(time_constant, 'stiffness_time_constant', 's')
+            self.stiffness_time_constant = PARAMETERS.check('stiffness_time_constant', time_constant)
         if rate_limit is not None:
-            self.stiffness_rate_limit = _rate(rate_limit, 'stiffness_rate_limit', 'N/m/s')
+            self.stiffness_rate_limit = PARAMETERS.check('stiffness_rate_limit', rate_limit)
         if rotational_rate_limit is not None:
-            self.rotational_stiffness_rate_limit = _rate(rotational_rate_limit, 'rotational_stiffness_rate_limit',
-                                                         'Nm/rad/s')
+            self.rotational_stiffness_rate_limit = PARAMETERS.check('rotational_stiffness_rate_limit',
+                                                                    rotational_rate_limit)
         kt, kr = self.stiffness_rate_limit, self.rotational_stiffness_rate_limit
         self._rate_limited = math.isfinite(kt) or math.isfinite(kr)
         self._block[:3, :3] = kt

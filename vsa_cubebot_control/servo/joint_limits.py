@@ -18,7 +18,7 @@ from typing import Optional
 import numpy as np
 
 from ..errors import InputError
-from .null_space import _per_joint
+from .parameters import PARAMETERS
 from .robot_model import RobotModel
 
 
@@ -49,20 +49,17 @@ class JointLimitAvoidance:
         """Margin (rad, >= 0, below half of every bounded joint's range), stiffness (Nm/rad) and damping
         (Nm s/rad) (one or n values >= 0); None keeps a value."""
         if margin is not None:
-            try:
-                m = float(margin)
-            except (TypeError, ValueError):
-                m = math.nan
+            m = PARAMETERS.check('joint_limit_margin', margin)
             half = float(np.min((self.upper - self.lower)[self.bounded]) / 2) if self.bounded.any() else math.inf
-            if not (0 <= m < half):
+            if not m < half:
                 raise InputError('joint_limit_margin', margin, f'a number in [0, {half:.4g}) rad (below half of '
                                  'the smallest joint range)')
             self.margin = m
             self._set_band()
         if stiffness is not None:
-            self.stiffness = _per_joint(stiffness, 'joint_limit_stiffness', self.n, 'Nm/rad')
+            self.stiffness = PARAMETERS['joint_limit_stiffness'].check_vector(stiffness, self.n)
         if damping is not None:
-            self.damping = _per_joint(damping, 'joint_limit_damping', self.n, 'Nm s/rad')
+            self.damping = PARAMETERS['joint_limit_damping'].check_vector(damping, self.n)
         self.active = bool(self.bounded.any() and (np.any(self.stiffness > 0) or np.any(self.damping > 0)))
         self._k, self._d = self.stiffness.tolist(), self.damping.tolist()
 

@@ -21,16 +21,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from ..errors import InputError
-
-
-def _per_joint(values, name: str, n: int, unit: str) -> np.ndarray:
-    try:
-        arr = np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
-    except (TypeError, ValueError):
-        raise InputError(name, values, f'one number or {n} numbers ({unit})') from None
-    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise InputError(name, values, f'one or {n} finite numbers >= 0 ({unit})')
-    return arr
+from .parameters import PARAMETERS
 
 
 class NullSpaceStiffness:
@@ -42,31 +33,34 @@ class NullSpaceStiffness:
         self.stiffness = np.zeros(n)
         self.damping = np.zeros(n)
         self.rest: Optional[np.ndarray] = None     # None: the posture of the first cycle
+        self.rest_is_start = True
+        self._rest_value = np.zeros(n)
         self._k, self._d = [0.0] * n, [0.0] * n
         self._rest_list: Optional[list] = None
         self.active = False
         self.tau = np.zeros(n)
         self._t0 = np.zeros(n)
 
-    def configure(self, stiffness=None, damping=None, rest=None) -> None:
-        """Set K_ns (Nm/rad), D_ns (Nm s/rad) (one or n values >= 0) and/or q_rest (n rad; NaN or an
-        empty list: the posture of the next cycle); None keeps a value."""
-        k = self.stiffness if stiffness is None else _per_joint(stiffness, 'null_space_stiffness', self.n, 'Nm/rad')
-        d = self.damping if damping is None else _per_joint(damping, 'null_space_damping', self.n, 'Nm s/rad')
-        if self.n < 7 and (np.any(k > 0) or np.any(d > 0)):
+    def configure(self, stiffness=None, damping=None, rest=None, rest_is_start=None) -> None:
+        """Set K_ns (Nm/rad), D_ns (Nm s/rad) (one or n values, the table's ranges), the rest posture
+        (rad, one or n values; it applies unless ``rest_is_start``) and/or ``rest_is_start`` (True: the
+        posture of the next cycle); None keeps a value. ``rest`` alone also sets rest_is_start False."""
+        n = self.n
+        k = self.stiffness if stiffness is None else PARAMETERS['null_space_stiffness'].check_vector(stiffness, n)
+        d = self.damping if damping is None else PARAMETERS['null_space_damping'].check_vector(damping, n)
+        if n < 7 and (np.any(k > 0) or np.any(d > 0)):
             raise InputError('null_space_stiffness', stiffness if stiffness is not None else damping,
                              '0 (a 6-DOF arm has no null space)')
-        if rest is not None:
-            r = np.asarray(rest, dtype=float).reshape(-1)
-            if r.size == 0 or (r.size == 1 and math.isnan(float(r[0]))) or (r.size == self.n and np.isnan(r).all()):
-                self.rest = None
-            elif r.shape != (self.n,) or not np.all(np.isfinite(r)):
-                raise InputError('null_space_rest', rest, f'{self.n} finite joint positions (rad), or NaN / [] '
-                                 'for the posture of the first cycle')
-            else:
-                self.rest = r
+        r = self._rest_value if rest is None else PARAMETERS['null_space_rest'].check_vector(rest, n)
+        start = self.rest_is_start if rest_is_start is None else rest_is_start
+        if rest is not None and rest_is_start is None:
+            start = False
+        if not isinstance(start, (bool, np.bool_)):
+            raise InputError('null_space_rest_is_start', rest_is_start, 'true or false')
         self.stiffness, self.damping = k, d
         self._k, self._d = k.tolist(), d.tolist()
+        self._rest_value, self.rest_is_start = r, bool(start)
+        self.rest = None if self.rest_is_start else r.copy()
         self._rest_list = None
         self.active = bool(np.any(k > 0) or np.any(d > 0))
 
