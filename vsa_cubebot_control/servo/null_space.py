@@ -14,7 +14,6 @@ one-dimensional self-motion.
 n x n product), for the servo's fast path.
 """
 
-import math
 from typing import Optional
 
 import numpy as np
