@@ -105,7 +105,8 @@ def main(argv=None) -> int:
         q0 = setup.configurations['figure3']
         qs = _trajectory(q0, args.cycles)
         vs = np.gradient(qs, axis=0) * 100.0
-        entries = [(name, cls, 1, '') for name, cls in LAWS.items()] + [('dynamic_damping', LAWS['dynamic_damping'], 7, '')]
+        entries = [(name, cls, 1, '') for name, cls in LAWS.items()]
+        entries += [('dynamic_damping', LAWS['dynamic_damping'], 7, '')]
         if not args.no_features:
             entries += [(name, LAWS[name], 1, f) for name in ('jacobian_transpose', 'dynamic_damping')
                         for f in ('filt', 'ns', 'jl')]
@@ -133,7 +134,8 @@ def main(argv=None) -> int:
                 med, p99, ref = float(np.median(t)), float(np.percentile(t, 99)), float(np.median(tb))
                 ratio = med / ref
                 goal = GOALS_US.get(name) if every == 1 else None
-                label = name + ' (' + cls.equation + ')' + (f' B/{every}' if every > 1 else '') + (f' +{feat}' if feat else '')
+                label = (name + ' (' + cls.equation + ')' + (f' B/{every}' if every > 1 else '')
+                         + (f' +{feat}' if feat else ''))
                 met = 'yes' if ratio <= GOAL_RATIO else 'NO'
                 if fast:
                     verdicts.append(f'{arm_name} {label}: {ratio:.2f} (goal <= {GOAL_RATIO:.0f}) {met}')

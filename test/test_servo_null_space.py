@@ -253,9 +253,10 @@ def test_joint_limit_avoidance_keeps_a_driven_joint_out_of_its_limit(arm, fast):
 def test_torque_limits_are_capped_at_the_urdf_effort_limits(fast):
     setup = ARMS['panda']
     effort = setup.robot.effort_limit                    # 87 x4, 12 x3 Nm (config/urdf/panda.urdf)
-    servo = CartesianStiffnessServo(setup.robot, effort_cap=True, torque_limit=[100.0, 50.0, 100.0, 50.0, 5.0, 20.0, 20.0],
+    asked = [100.0, 50.0, 100.0, 50.0, 5.0, 20.0, 20.0]
+    servo = CartesianStiffnessServo(setup.robot, effort_cap=True, torque_limit=asked,
                                     fast=fast)
-    assert np.array_equal(servo.torque_limit, np.minimum([100.0, 50.0, 100.0, 50.0, 5.0, 20.0, 20.0], effort))
+    assert np.array_equal(servo.torque_limit, np.minimum(asked, effort))
     assert servo.torque_limit_capped.tolist() == [True, False, True, False, False, True, True]
     q = setup.configurations['figure3']
     servo.kin.update(q)
