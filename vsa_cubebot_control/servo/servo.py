@@ -19,6 +19,7 @@ from .command_filter import CommandFilter
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
 from .joint_limits import JointLimitAvoidance
+from .kernel import compiled_cycle
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
 from .parameters import MAX_GAIN, PARAMETERS
 from ..rotations import matrix_from_wxyz as matrix_from_quaternion
@@ -167,11 +168,14 @@ class CartesianStiffnessServo:
                  fallback_damping=None, check_conditioning: bool = False, fast: bool = True,
                  max_future_stamp: float = _DEFAULT('max_future_stamp'),
                  position_margin: float = _DEFAULT('position_margin'),
-                 velocity_factor: float = _DEFAULT('velocity_factor'), effort_cap: bool = False):
+                 velocity_factor: float = _DEFAULT('velocity_factor'), effort_cap: bool = False,
+                 kernel: str = 'auto'):
         """Defaults: :data:`~vsa_cubebot_control.servo.parameters.PARAMETERS` (the node's table);
         ``torque_limit`` None: the URDF effort limits; ``fallback_damping`` None: the joint damping;
         ``effort_cap``: cap torque limits at the URDF effort limits (the node's
-        ``cap_torque_at_effort_limit``; off here, so that experiments may use wider limits)."""
+        ``cap_torque_at_effort_limit``; off here, so that experiments may use wider limits);
+        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), which runs
+        while the command filter, null-space stiffness and joint-limit avoidance are off."""
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -241,6 +245,10 @@ class CartesianStiffnessServo:
             self._lists: Dict[int, tuple] = {}
             self._no_flags = np.zeros(n, bool)
             self._no_flags.flags.writeable = False          # shared by every cycle without a flag
+        #: the compiled cycle (servo/kernel.py; ``kernel`` 'auto', 'compiled' or 'python'), None: Python
+        self._compiled = compiled_cycle(self, kernel, self._friction_terms) if self.fast else None
+        if self._compiled is not None:
+            self._limit = self._compiled.limit           # one limit state, whichever path computed raw
 
     # ---------------------------------------------------------------- parameters
     def _get_law(self, name: str) -> StiffnessLaw:
@@ -272,7 +280,7 @@ class CartesianStiffnessServo:
         Once the servo runs, a change passes through the stiffness filter if one is set."""
         K = stiffness_matrix(values)
         f = self.command_filter
-        if f.filters_stiffness and f.started:
+        if f.filters_stiffness and getattr(self, '_last_t', None) is not None:   # the servo runs: filtered
             f.command_stiffness(K)
             return
         f.K_c = None
@@ -540,6 +548,11 @@ class CartesianStiffnessServo:
             raise InputError('parameter', name, 'one of ' + ', '.join(sorted(setters)))
         setters[name](value)
 
+    @property
+    def kernel(self) -> str:
+        """Which cycle runs: 'compiled' (servo/kernel.py), 'python' (the fast path) or 'reference'."""
+        return 'compiled' if self._compiled is not None else 'python' if self.fast else 'reference'
+
     # ---------------------------------------------------------------- cycle
     def current_pose(self):
         """(p, R) of the tool in the reference frame at the last step's q."""
@@ -556,6 +569,10 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
+        if self._compiled is not None and not self._python_features():
+            tau = self._compiled.step(q, qdot, t, state_time, received_time)
+            if tau is not None:
+                return tau
         q = np.asarray(q, dtype=float)
         qdot = np.asarray(qdot, dtype=float)
         status = self.status
@@ -595,6 +612,13 @@ class CartesianStiffnessServo:
         else:
             status.mode, status.reason = 'servo', ''
         return self._limit(raw, t)
+
+    def _python_features(self) -> bool:
+        """A feature the compiled cycle does not cover is on: the command filter, null-space stiffness or
+        joint-limit avoidance (their cycles run in Python, fast or reference path)."""
+        f = self.command_filter
+        return (self.null_space.active or self.joint_limits.active or f.filters_target or f.filters_stiffness
+                or f.p_c is not None or f.K_c is not None)
 
     def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
