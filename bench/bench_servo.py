@@ -148,7 +148,8 @@ def main(argv=None) -> int:
                 met = 'yes' if ratio <= GOAL_RATIO else 'NO'
                 if path == default:
                     verdicts.append(f'{arm_name} {label}: {ratio:.2f} (goal <= {GOAL_RATIO:.0f}) {met}')
-                print(f'{arm_name:6} {label:40} {path:9} {med:7.1f} {p99:7.1f} {ref:8.1f} '
+                shown = 'python' if features and fast else path       # the features run the Python cycle
+                print(f'{arm_name:6} {label:40} {shown:9} {med:7.1f} {p99:7.1f} {ref:8.1f} '
                       f'{ratio:6.2f} {"<=" + format(GOAL_RATIO, ".0f"):>5} {met if path == default else "":>4} '
                       f'{format(goal, ".0f") if goal else "-":>8} {format(med / goal, ".2f") if goal else "-":>7}',
                       flush=True)
