@@ -39,3 +39,18 @@ cartesian_stiffness_servo:
     max_future_stamp: 0.01          # s: joint states stamped further ahead of this node's clock are rejected
     position_margin: 0.2            # rad beyond the URDF joint limits -> non-physical -> fallback
     velocity_factor: 3.0            # x the URDF velocity limits -> non-physical -> fallback
+    # smooth commands, null-space stiffness, joint limits (doc/servo_nodes.md "Smooth commands"): off
+    target_time_constant: 0.0       # s, first order (orientation on the SO(3) geodesic); e.g. 0.2
+    target_velocity_limit: .inf     # m/s; e.g. 0.2
+    target_angular_velocity_limit: .inf   # rad/s; e.g. 0.5
+    stiffness_time_constant: 0.0    # s; e.g. 0.2
+    stiffness_rate_limit: .inf      # N/m/s; e.g. 30000.0
+    rotational_stiffness_rate_limit: .inf   # Nm/rad/s; e.g. 3000.0
+    null_space_stiffness: [0.0]     # Nm/rad toward the rest posture (one value or one per joint); e.g. [20.0]
+    null_space_damping: [0.0]       # Nm s/rad
+    null_space_rest_is_start: true  # rest posture = the first joint state's (false: null_space_rest)
+    null_space_rest: [0.0]          # rad, one value or one per joint
+    joint_limit_margin: 0.1         # rad from the URDF position limits
+    joint_limit_stiffness: [0.0]    # Nm/rad inside the margin; e.g. [1000.0, 1000.0, 500.0, 500.0, 200.0, 200.0, 100.0]
+    joint_limit_damping: [0.0]      # Nm s/rad
+    cap_torque_at_effort_limit: true   # torque_limit capped at the URDF effort limits

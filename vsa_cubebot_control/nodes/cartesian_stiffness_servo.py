@@ -29,7 +29,14 @@ and extra joints are not used), missing velocities, a non-physical state (beyond
 position limits by ``position_margin`` or beyond ``velocity_factor`` x the URDF velocity limits),
 or a failing law -> gravity compensation plus joint
 damping only (the core's ``fallback``), reported on /diagnostics (level WARN) and in the log.
-Published torques are always finite and within ``torque_limit``.
+Published torques are always finite and within ``torque_limit`` (capped at the URDF effort limits
+unless ``cap_torque_at_effort_limit`` is false).
+
+Smooth commands, null-space stiffness and joint-limit avoidance (all off by default; the core's
+command_filter.py, null_space.py, joint_limits.py): target and stiffness changes through a
+first-order filter + rate limit (``target_*``, ``stiffness_*`` parameters), a dynamically consistent
+null-space spring toward ``null_space_rest``, a repulsive torque within ``joint_limit_margin`` of the
+URDF position limits.
 """
 
 import math
@@ -152,6 +159,9 @@ class CartesianStiffnessServoNode:
         if name == 'self_motion_target' and (value is None or not math.isfinite(float(value))):
             return                                             # NaN: keep holding the current elbow angle
         self.servo.set_parameter(name, value)
+        if name in ('torque_limit', 'cap_torque_at_effort_limit') and self.servo.torque_limit_capped.any():
+            capped = [j for j, c in zip(self.joints, self.servo.torque_limit_capped) if c]
+            self.t.logger.warning('torque_limit capped at the URDF effort limits for ' + ', '.join(capped))
         if name == 'stale_timeout':                            # only once the core has accepted it
             self._stale_timeout = float(value)
         elif name == 'max_future_stamp':
@@ -309,6 +319,10 @@ class CartesianStiffnessServoNode:
                   ('algorithm', st.algorithm), ('blending', st.blending), ('error_clamped', st.error_clamped),
                   ('saturated_joints', ' '.join(j for j, s in zip(self.joints, st.saturated) if s)),
                   ('rate_limited_joints', ' '.join(j for j, s in zip(self.joints, st.rate_limited) if s)),
+                  ('joint_limit_joints', ' '.join(j for j, s in zip(self.joints, st.joint_limits) if s)),
+                  ('filtering', ' '.join(w for w, on in (('target', self.servo.command_filter.p_c is not None),
+                                                         ('stiffness', self.servo.command_filter.K_c is not None))
+                                         if on)),
                   ('cycles', self.cycles), ('fallback_cycles', self.fallback_cycles),
                   ('clamped_cycles', self.clamped_cycles), ('saturated_cycles', self.saturated_cycles),
                   ('bad_messages', self.bad_messages), ('future_stamps', self.future_stamps),

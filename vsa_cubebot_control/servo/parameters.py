@@ -88,4 +88,35 @@ PARAMETERS = ParameterTable('cartesian_stiffness_servo', (
           '-> fallback', 'rad', range=(0.0, INF), exclusive_min=True),
     Param('velocity_factor', 3.0, 'joint velocities beyond this many times the URDF velocity limits are '
           'non-physical -> fallback', range=(0.0, INF), exclusive_min=True),
+    # ---- smooth commands (servo/command_filter.py), all off by default
+    Param('target_time_constant', 0.0, 'first-order filter of target-pose changes, the orientation on the '
+          'SO(3) geodesic; 0 = none', 's', range=(0.0, 3600.0)),
+    Param('target_velocity_limit', INF, 'rate limit of the filtered target position (.inf = none)', 'm/s',
+          range=(0.0, INF), exclusive_min=True),
+    Param('target_angular_velocity_limit', INF, 'rate limit of the filtered target orientation (.inf = none)',
+          'rad/s', range=(0.0, INF), exclusive_min=True),
+    Param('stiffness_time_constant', 0.0, 'first-order filter of stiffness changes; 0 = none', 's',
+          range=(0.0, 3600.0)),
+    Param('stiffness_rate_limit', INF, 'rate limit of the translational stiffness entries (.inf = none)',
+          'N/m/s', range=(0.0, INF), exclusive_min=True),
+    Param('rotational_stiffness_rate_limit', INF, 'rate limit of the rotational stiffness entries (.inf = none)',
+          'Nm/rad/s', range=(0.0, INF), exclusive_min=True),
+    # ---- null-space stiffness (servo/null_space.py) and joint-limit avoidance (servo/joint_limits.py), off
+    Param('null_space_stiffness', [0.0], 'joint stiffness toward the rest posture, projected into the '
+          'dynamically consistent null space: one value or one per joint; 0 = off; 7-DOF arms', 'Nm/rad',
+          range=(0.0, MAX_GAIN)),
+    Param('null_space_damping', [0.0], 'null-space joint damping: one value or one per joint', 'Nm s/rad',
+          range=(0.0, MAX_GAIN)),
+    Param('null_space_rest_is_start', True, 'the rest posture is the posture of the first joint state '
+          '(false: null_space_rest)'),
+    Param('null_space_rest', [0.0], 'rest posture when null_space_rest_is_start is false: one value or one '
+          'per joint', 'rad', range=(-MAX_GAIN, MAX_GAIN)),
+    Param('joint_limit_margin', 0.1, 'joint-limit avoidance acts within this distance of the URDF position '
+          'limits (below half the smallest joint range)', 'rad', range=(0.0, 2 * math.pi)),
+    Param('joint_limit_stiffness', [0.0], 'repulsive stiffness inside the margin: one value or one per joint; '
+          '0 = off', 'Nm/rad', range=(0.0, MAX_GAIN)),
+    Param('joint_limit_damping', [0.0], 'damping of motion toward the limit inside the margin: one value or '
+          'one per joint', 'Nm s/rad', range=(0.0, MAX_GAIN)),
+    Param('cap_torque_at_effort_limit', True, 'torque_limit is capped at the URDF effort limits (the core '
+          'alone: off)'),
 ))

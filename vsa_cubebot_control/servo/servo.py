@@ -15,13 +15,16 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from ..errors import InputError, UnreachableError, VsaCubebotError
+from .command_filter import CommandFilter
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
+from .joint_limits import JointLimitAvoidance
 from .kernel import compiled_cycle
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
 from .parameters import MAX_GAIN, PARAMETERS
 from ..rotations import matrix_from_wxyz as matrix_from_quaternion
 from ..rotations import quaternion_wxyz as quaternion_from_matrix
+from .null_space import NullSpaceStiffness
 from .pose_error import FRAMES, pose_error
 from .robot_model import Kinematics, RobotModel, transform
 from .self_motion import ElbowAngle, SelfMotionStatus, wrap_angle
@@ -112,6 +115,7 @@ class ServoStatus:
     rate_limited: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     self_motion: Optional[SelfMotionStatus] = None
     time: float = float('nan')
+    joint_limits: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # per joint, inside the margin
 
 
 class JointStateMapper:
@@ -164,10 +168,14 @@ class CartesianStiffnessServo:
                  fallback_damping=None, check_conditioning: bool = False, fast: bool = True,
                  max_future_stamp: float = _DEFAULT('max_future_stamp'),
                  position_margin: float = _DEFAULT('position_margin'),
-                 velocity_factor: float = _DEFAULT('velocity_factor'), kernel: str = 'auto'):
+                 velocity_factor: float = _DEFAULT('velocity_factor'), effort_cap: bool = False,
+                 kernel: str = 'auto'):
         """Defaults: :data:`~vsa_cubebot_control.servo.parameters.PARAMETERS` (the node's table);
         ``torque_limit`` None: the URDF effort limits; ``fallback_damping`` None: the joint damping;
-        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py)."""
+        ``effort_cap``: cap torque limits at the URDF effort limits (the node's
+        ``cap_torque_at_effort_limit``; off here, so that experiments may use wider limits);
+        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), which runs
+        while the command filter, null-space stiffness and joint-limit avoidance are off."""
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -176,6 +184,15 @@ class CartesianStiffnessServo:
         self.kin = Kinematics(robot, fast=self.fast)
         self.elbow = ElbowAngle(self.kin) if n == 7 else None
         self.friction = friction
+        #: smooth commands: target and stiffness changes through a filter + rate limit (off by default)
+        self.command_filter = CommandFilter()
+        #: null-space stiffness toward a rest posture and joint-limit avoidance (off by default)
+        self.null_space = NullSpaceStiffness(n)
+        self.joint_limits = JointLimitAvoidance(robot)
+        #: torque limits capped at these (the URDF effort limits with ``effort_cap``, else inf)
+        self.effort_cap = np.full(n, np.inf)
+        self.torque_limit_capped = np.zeros(n, bool)
+        self.set_effort_cap(effort_cap)
         kp = _DEFAULT('stiffness') if stiffness is None else stiffness
         self.gains = Gains(Kp=stiffness_matrix(kp), kv=np.full(n, _DEFAULT('joint_damping')))
         self.set_stiffness(kp)
@@ -219,7 +236,7 @@ class CartesianStiffnessServo:
         self._blend_start = 0.0
         self._switch_pending = False
         self.status = ServoStatus(algorithm=self.law.name, saturated=np.zeros(n, bool),
-                                  rate_limited=np.zeros(n, bool))
+                                  rate_limited=np.zeros(n, bool), joint_limits=np.zeros(n, bool))
         if self.fast:
             self._servo = self._servo_fast
             self._limit = self._limit_fast
@@ -259,8 +276,22 @@ class CartesianStiffnessServo:
             self.status.algorithm = new.name
 
     def set_stiffness(self, values) -> None:
-        """Cartesian stiffness: 6 diagonal or 36 row-major values, symmetric positive definite (N/m, Nm/rad)."""
-        self.gains.Kp = stiffness_matrix(values)
+        """Cartesian stiffness: 6 diagonal or 36 row-major values, symmetric positive definite (N/m, Nm/rad).
+        Once the servo runs, a change passes through the stiffness filter if one is set."""
+        K = stiffness_matrix(values)
+        f = self.command_filter
+        if f.filters_stiffness and getattr(self, '_last_t', None) is not None:   # the servo runs: filtered
+            f.command_stiffness(K)
+            return
+        f.K_c = None
+        self._apply_stiffness(K)
+
+    def _apply_stiffness(self, K: np.ndarray, lazy: bool = False) -> None:
+        """Kp = K; the damping of law (8) now, or (``lazy``, the filter's cycles) when law (8) runs."""
+        self.gains.Kp = K
+        self._damping_stale = lazy
+        if lazy:
+            return
         w, V = np.linalg.eigh(self.gains.Kp)     # (8): Kv = 2 zeta sqrt(Kp) (unit-mass decoupled dynamics)
         self.gains.operational_damping = (V * (2 * self.gains.zeta * np.sqrt(np.clip(w, 0, None)))) @ V.T
 
@@ -271,7 +302,7 @@ class CartesianStiffnessServo:
     def set_damping_ratio(self, zeta) -> None:
         """Damping ratio of laws (11) and (8) (dimensionless, in the table's range (0, 5])."""
         self.gains.zeta = PARAMETERS.check('damping_ratio', zeta)
-        self.set_stiffness(self.gains.Kp)
+        self._apply_stiffness(self.gains.Kp)
 
     def set_cartesian_damping(self, values) -> None:
         """Cartesian damping Kv of law (9): 6 diagonal or 36 values, SPD (N s/m, Nm s/rad)."""
@@ -322,8 +353,56 @@ class CartesianStiffnessServo:
         self._set_offsets(reference=parse_transform(values, 'reference'))
 
     def set_torque_limit(self, values) -> None:
-        """Per-joint torque limits (Nm, > 0)."""
-        self.limits.torque = PARAMETERS['torque_limit'].check_vector(values, self.n)
+        """Per-joint torque limits (Nm, > 0), capped at the URDF effort limits (``torque_limit_capped``
+        says which joints asked for more)."""
+        wanted = PARAMETERS['torque_limit'].check_vector(values, self.n)
+        self._torque_limit_wanted = wanted
+        self.torque_limit_capped = wanted > self.effort_cap
+        self.limits.torque = np.minimum(wanted, self.effort_cap)
+
+    def set_effort_cap(self, on: bool) -> None:
+        """Cap the torque limits at the URDF effort limits (on) or not; re-applies the current limits."""
+        if not isinstance(on, (bool, np.bool_)):
+            raise InputError('cap_torque_at_effort_limit', on, 'true or false')
+        effort = self.robot.effort_limit
+        wanted = getattr(self, '_torque_limit_wanted', None)
+        self.effort_cap = (np.where(np.isfinite(effort) & (effort > 0), effort, np.inf) if on
+                           else np.full(self.n, np.inf))
+        if wanted is not None:
+            self.set_torque_limit(wanted)
+
+    def set_target_filter(self, time_constant=None, velocity_limit=None, angular_velocity_limit=None) -> None:
+        """Target-pose filter: time constant (s, >= 0, 0 = none), linear (m/s) and angular (rad/s) rate
+        limits (> 0, inf = none); None keeps a value. Switched off, a pending target applies at once."""
+        f = self.command_filter
+        f.set_target_filter(time_constant, velocity_limit, angular_velocity_limit)
+        if not f.filters_target and f.p_c is not None:
+            p, R = f.p_c, f.R_c
+            f.p_c = f.R_c = None
+            if self.p_d is not None:
+                self.p_d, self.R_d = p, R
+                self._target_version += 1
+
+    def set_stiffness_filter(self, time_constant=None, rate_limit=None, rotational_rate_limit=None) -> None:
+        """Stiffness filter: time constant (s, >= 0, 0 = none), translational (N/m/s) and rotational
+        (Nm/rad/s) rate limits (> 0, inf = none); None keeps a value. Switched off, a pending
+        stiffness applies at once."""
+        f = self.command_filter
+        f.set_stiffness_filter(time_constant, rate_limit, rotational_rate_limit)
+        if not f.filters_stiffness and f.K_c is not None:
+            K, f.K_c = f.K_c, None
+            self._apply_stiffness(K)
+
+    def set_null_space(self, stiffness=None, damping=None, rest=None, rest_is_start=None) -> None:
+        """Null-space stiffness (Nm/rad) and damping (Nm s/rad) toward the rest posture, dynamically
+        consistent (:mod:`.null_space`); 7-DOF arms only. ``rest`` (rad, one or n values) is used
+        from now on; ``rest_is_start`` True: the posture of the next cycle instead."""
+        self.null_space.configure(stiffness, damping, rest, rest_is_start)
+
+    def set_joint_limit_avoidance(self, margin=None, stiffness=None, damping=None) -> None:
+        """Repulsive torque inside ``margin`` (rad) of the URDF position limits: stiffness (Nm/rad) and
+        damping (Nm s/rad), one or n values (:mod:`.joint_limits`)."""
+        self.joint_limits.configure(margin, stiffness, damping)
 
     def set_torque_rate_limit(self, values) -> None:
         """Per-joint torque-rate limits (Nm/s, > 0; inf disables)."""
@@ -412,6 +491,11 @@ class CartesianStiffnessServo:
         if not distance <= 2.0 * self.reach:
             raise InputError('target.position', position, f'a point within {2.0 * self.reach:.3g} m of the arm base '
                              f'(twice its reach of {self.reach:.3g} m)', f'{distance:.6g} m away')
+        f = self.command_filter
+        if f.filters_target:
+            f.command_pose(p, R)           # p_d, R_d move toward it cycle by cycle (from the pose held)
+            return
+        f.p_c = f.R_c = None
         self.p_d, self.R_d = p, R
         self._target_version += 1
 
@@ -445,6 +529,20 @@ class CartesianStiffnessServo:
             'max_future_stamp': self.set_max_future_stamp,
             'position_margin': lambda v: self.set_state_limits(v, self.velocity_factor),
             'velocity_factor': lambda v: self.set_state_limits(self.position_margin, v),
+            'target_time_constant': lambda v: self.set_target_filter(time_constant=v),
+            'target_velocity_limit': lambda v: self.set_target_filter(velocity_limit=v),
+            'target_angular_velocity_limit': lambda v: self.set_target_filter(angular_velocity_limit=v),
+            'stiffness_time_constant': lambda v: self.set_stiffness_filter(time_constant=v),
+            'stiffness_rate_limit': lambda v: self.set_stiffness_filter(rate_limit=v),
+            'rotational_stiffness_rate_limit': lambda v: self.set_stiffness_filter(rotational_rate_limit=v),
+            'null_space_stiffness': lambda v: self.set_null_space(stiffness=v),
+            'null_space_damping': lambda v: self.set_null_space(damping=v),
+            'null_space_rest': lambda v: self.set_null_space(rest=v, rest_is_start=self.null_space.rest_is_start),
+            'null_space_rest_is_start': lambda v: self.set_null_space(rest_is_start=v),
+            'joint_limit_margin': lambda v: self.set_joint_limit_avoidance(margin=v),
+            'joint_limit_stiffness': lambda v: self.set_joint_limit_avoidance(stiffness=v),
+            'joint_limit_damping': lambda v: self.set_joint_limit_avoidance(damping=v),
+            'cap_torque_at_effort_limit': self.set_effort_cap,
         }
         if name not in setters:
             raise InputError('parameter', name, 'one of ' + ', '.join(sorted(setters)))
@@ -471,7 +569,7 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if self._compiled is not None:
+        if self._compiled is not None and not self._python_features():
             tau = self._compiled.step(q, qdot, t, state_time, received_time)
             if tau is not None:
                 return tau
@@ -515,15 +613,31 @@ class CartesianStiffnessServo:
             status.mode, status.reason = 'servo', ''
         return self._limit(raw, t)
 
-    def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray):
+    def _python_features(self) -> bool:
+        """A feature the compiled cycle does not cover is on: the command filter, null-space stiffness or
+        joint-limit avoidance (their cycles run in Python, fast or reference path)."""
+        f = self.command_filter
+        return (self.null_space.active or self.joint_limits.active or f.filters_target or f.filters_stiffness
+                or f.p_c is not None or f.K_c is not None)
+
+    def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
         in the error frame, the elbow row and the IK target; returns (law, kin, gains, e, cycle)."""
         law, kin, gains = self.law, self.kin, self.gains
-        kin.update(q, qdot, inertia=law.needs_inertia, nle=law.needs_nle)
+        kin.update(q, qdot, inertia=law.needs_inertia or self.null_space.active, nle=law.needs_nle)
         self._last_q = q.copy()
         if self.p_d is None:                           # no target yet: hold where we are
             self.p_d, self.R_d = kin.p.copy(), kin.R.copy()
             self._target_version += 1
+        f = self.command_filter
+        dt = f.elapsed(t)
+        if f.p_c is not None:                          # smooth commands (command_filter.py)
+            self.p_d, self.R_d = f.step_pose(self.p_d, self.R_d, dt)
+            self._target_version += 1
+        if f.K_c is not None:
+            self._apply_stiffness(f.step_stiffness(self.gains.Kp, dt), lazy=True)
+        if self._damping_stale and law.name == 'operational_space':   # (8) uses 2 zeta sqrt(Kp)
+            self._apply_stiffness(self.gains.Kp)
         e = pose_error(kin.p, kin.R, self.p_d, self.R_d, self.error_frame, out=self._e)
         self.status.error_clamped = self.limits.clamp_error(e)
         if self.error_frame == 'tool':
@@ -559,11 +673,12 @@ class CartesianStiffnessServo:
         return law, kin, gains, e, cycle
 
     def _servo(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
-        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot)
+        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot, t)
         np.dot(gains.Kp, e, out=self.wrench)
         raw = law.torque(cycle, gains)
         out = self._raw
         out[:] = raw
+        self._add_posture(out, cycle, False)
         if self._switch_pending:
             self._blend_offset = self._last_raw - out
             self._blend_start = t
@@ -576,6 +691,20 @@ class CartesianStiffnessServo:
                 out += (1.0 - s) * self._blend_offset
         self.status.blending = self._blend_offset is not None
         return out
+
+    def _add_posture(self, out: np.ndarray, cycle: Cycle, fast: bool) -> None:
+        """Add the null-space stiffness and the joint-limit torques (when on) to ``out`` in place."""
+        ns, jl = self.null_space, self.joint_limits
+        if ns.active:
+            torque = ns.torque_fast if fast else ns.torque
+            out += torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+        if jl.active:
+            tau = jl.torque(cycle.q, cycle.qdot)
+            if tau is not None:
+                out += tau
+            self.status.joint_limits = jl.inside
+        elif self.status.joint_limits.any():          # switched off: no joint is held any more
+            self.status.joint_limits = np.zeros(self.n, bool)
 
     def _fallback(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         out = self._raw
@@ -624,7 +753,7 @@ class CartesianStiffnessServo:
     def _servo_fast(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
         """:meth:`_servo` with fewer numpy calls: the per-joint tail (damping, gravity, friction) in
         plain floats, Kp e computed once for the law and the wrench."""
-        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot)
+        law, kin, gains, e, cycle = self._prepare_cycle(q, qdot, t)
         wrench = np.dot(gains.Kp, e, out=self.wrench)
         fb = law.fast_feedback(cycle, gains, wrench).tolist()
         kv = law.fast_damping(gains)
@@ -657,6 +786,7 @@ class CartesianStiffnessServo:
 
     def _blend_fast(self, out: list, t: float) -> np.ndarray:
         raw = np.array(out)
+        self._add_posture(raw, self._cycle, True)
         if self._switch_pending:
             self._blend_offset = self._last_raw - raw
             self._blend_start = t

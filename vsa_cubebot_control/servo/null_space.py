@@ -1,0 +1,104 @@
+"""Null-space stiffness toward a rest posture (any 7-DOF arm), dynamically consistent.
+
+    tau_ns = N tau_0,   tau_0 = K_ns (q_rest - q) - D_ns qdot,
+    N = I - J^T Lambda J M^-1,   Lambda = (J M^-1 J^T)^-1
+
+N is the transpose of Khatib's dynamically consistent null-space projector: tau_ns produces no
+acceleration of the tool (J M^-1 tau_ns = 0), so the Cartesian stiffness the law gives is unchanged;
+only the self-motion is pulled toward q_rest. On a 6-DOF arm N = 0. It works with every law and
+does not need the elbow-angle parameterisation of law (7); with (7) or (11) both act on the same
+one-dimensional self-motion.
+
+:meth:`NullSpaceStiffness.torque` is the plain reference (N formed explicitly);
+:meth:`NullSpaceStiffness.torque_fast` the same torque through Cholesky solves (no inverse, no
+n x n product), for the servo's fast path.
+"""
+
+from typing import Optional
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..errors import InputError
+from .parameters import PARAMETERS
+
+
+class NullSpaceStiffness:
+    """Joint stiffness K_ns (Nm/rad) and damping D_ns (Nm s/rad) toward q_rest, projected into the
+    dynamically consistent null space of the 6 x n tool Jacobian. Off while both are zero."""
+
+    def __init__(self, n: int):
+        self.n = n
+        self.stiffness = np.zeros(n)
+        self.damping = np.zeros(n)
+        self.rest: Optional[np.ndarray] = None     # None: the posture of the first cycle
+        self.rest_is_start = True
+        self._rest_value = np.zeros(n)
+        self._k, self._d = [0.0] * n, [0.0] * n
+        self._rest_list: Optional[list] = None
+        self.active = False
+        self.tau = np.zeros(n)
+        self._t0 = np.zeros(n)
+
+    def configure(self, stiffness=None, damping=None, rest=None, rest_is_start=None) -> None:
+        """Set K_ns (Nm/rad), D_ns (Nm s/rad) (one or n values, the table's ranges), the rest posture
+        (rad, one or n values; it applies unless ``rest_is_start``) and/or ``rest_is_start`` (True: the
+        posture of the next cycle); None keeps a value. ``rest`` alone also sets rest_is_start False."""
+        n = self.n
+        k = self.stiffness if stiffness is None else PARAMETERS['null_space_stiffness'].check_vector(stiffness, n)
+        d = self.damping if damping is None else PARAMETERS['null_space_damping'].check_vector(damping, n)
+        if n < 7 and (np.any(k > 0) or np.any(d > 0)):
+            raise InputError('null_space_stiffness', stiffness if stiffness is not None else damping,
+                             '0 (a 6-DOF arm has no null space)')
+        r = self._rest_value if rest is None else PARAMETERS['null_space_rest'].check_vector(rest, n)
+        start = self.rest_is_start if rest_is_start is None else rest_is_start
+        if rest is not None and rest_is_start is None:
+            start = False
+        if not isinstance(start, (bool, np.bool_)):
+            raise InputError('null_space_rest_is_start', rest_is_start, 'true or false')
+        self.stiffness, self.damping = k, d
+        self._k, self._d = k.tolist(), d.tolist()
+        self._rest_value, self.rest_is_start = r, bool(start)
+        self.rest = None if self.rest_is_start else r.copy()
+        self._rest_list = None
+        self.active = bool(np.any(k > 0) or np.any(d > 0))
+
+    def _tau0(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        if self.rest is None:
+            self.rest = q.copy()
+        t0 = self._t0
+        np.subtract(self.rest, q, out=t0)
+        t0 *= self.stiffness
+        t0 -= self.damping * qdot
+        return t0
+
+    def torque(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> np.ndarray:
+        """Reference: N tau_0 with N = I - J^T Lambda J M^-1 formed explicitly (Nm)."""
+        t0 = self._tau0(q, qdot)
+        Minv = np.linalg.inv(M)
+        Lam = np.linalg.inv(J @ Minv @ J.T)
+        N = np.eye(self.n) - J.T @ Lam @ J @ Minv
+        np.dot(N, t0, out=self.tau)
+        return self.tau
+
+    def torque_fast(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> np.ndarray:
+        """:meth:`torque` as tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 from one Cholesky factor of M
+        (tau_0 in plain floats; 6 LAPACK / BLAS calls)."""
+        if self.rest is None:
+            self.rest = q.copy()
+            self._rest_list = self.rest.tolist()
+        elif self._rest_list is None:
+            self._rest_list = self.rest.tolist()
+        t0 = [k * (r - x) - d * v for k, r, x, d, v in
+              zip(self._k, self._rest_list, q.tolist(), self._d, qdot.tolist())]
+        L, info = lapack.dpotrf(M, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f'joint inertia matrix not positive definite (dpotrf info {info})')
+        X, _ = lapack.dpotrs(L, np.column_stack((J.T, t0)), lower=1)   # [M^-1 J^T, M^-1 tau_0]
+        Y = J @ X                                                       # [J M^-1 J^T, J M^-1 tau_0]
+        _, z, info = lapack.dposv(Y[:, :6], Y[:, 6], lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f'J M^-1 J^T not positive definite (dposv info {info})')
+        tau = np.array(t0)
+        tau -= J.T @ z
+        return tau
