@@ -68,6 +68,12 @@ class Graph:
         for args in calls:
             self.prefetched[tuple(args)] = self.pool.submit(ros2, *args, domain=self.domain, timeout=120)
 
+    def settle(self) -> None:
+        """Wait for the prefetched CLI calls: a dozen ros2 processes starting at once starve the 1 kHz
+        loop on a loaded machine (the sim then applies zero torque after command_timeout)."""
+        for future in list(self.prefetched.values()):
+            future.exception()
+
     def node_names(self) -> set:
         return set(self.cli('node', 'list', '--no-daemon', '--all').stdout.split())
 
@@ -112,11 +118,11 @@ READ_ONLY_CALLS = [
     ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
     ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
     ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
-    ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon'),
+    # (not prefetched: the torque_arm_sim describe and the open-end set run in their tests, so that no more
+    # ros2 processes start at once than the 1 kHz loop of the target-pose test survives on a loaded machine)
     ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
     ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
-    ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon'),
 ]
 
 
@@ -240,13 +246,13 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graph):
 
 # ---------------------------------------------------------------- parameters
 def test_param_list_get_describe(graph):
-    listed, got, described, sim = parallel(
+    listed, got, described = parallel(
         lambda: graph.cli('param', 'list', '/cartesian_stiffness_servo', '--no-daemon').stdout,
         lambda: graph.cli('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon').stdout,
         lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider',
-                          '--no-daemon').stdout,
-        lambda: graph.cli('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout',
                           '--no-daemon').stdout)
+    # after the others, not beside them: more ros2 processes at once starve the 1 kHz loop on a loaded machine
+    sim = graph.cli('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon').stdout
     names = set(listed.split())
     assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
     # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
@@ -269,11 +275,11 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
     def set_(node, name, value):
         res = graph.cli('param', 'set', node, name, value, '--no-daemon')
         return (res.stdout + res.stderr).strip()  # ros2 param set prints a failure on stderr
-    unreachable, wrong_type, out_of_range, open_end = parallel(
+    unreachable, wrong_type, out_of_range = parallel(
         lambda: set_('/trajectory_planner', 'circle.radius_mm', '2000.0'),
         lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', 'soft'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '0.0'))
+        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'))
+    open_end = set_('/cartesian_stiffness_servo', 'damping_ratio', '0.0')
     # the planner refuses a circle it cannot reach and says why: the point and the reachable band
     assert unreachable.startswith('Setting parameter failed:'), unreachable
     assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
@@ -300,6 +306,7 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
 def test_topic_pub_target_pose_moves_the_servo(graph):
     from vsa_cubebot_control.transport import QoS, create_transport
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
+    graph.settle()
     probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
     poses, commands = [], []
     probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
