@@ -77,16 +77,25 @@ def _same(a, b):
         fc.encode_float64_multi_array(a) == fc.encode_float64_multi_array(b)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def _bytes_equal_cyclonedds_and_rosbags(ours, msg, rosbags_msg, ros_type):
+    """Our encoding ``ours`` of ``msg`` is byte for byte cyclonedds' and rosbags' (an independent CDR)."""
+    assert ours == msg.serialize()
+    assert ours == bytes(TS.serialize_cdr(rosbags_msg, ros_type))
+
+
+#: hypothesis settings of the byte-equality properties (each case is cheap; no deadline on a loaded machine)
+FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@FUZZ
 @given(msg=JOINT_STATES)
 def test_joint_state_bytes_equal_cyclonedds_and_rosbags(msg):
     ours = fc.encode_joint_state(msg)
-    assert ours == msg.serialize()
-    assert ours == bytes(TS.serialize_cdr(_rosbags_joint_state(msg), 'sensor_msgs/msg/JointState'))
+    _bytes_equal_cyclonedds_and_rosbags(ours, msg, _rosbags_joint_state(msg), 'sensor_msgs/msg/JointState')
     assert fc.encode_joint_state(msg) == ours            # second time through the name cache
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@FUZZ
 @given(msg=JOINT_STATES)
 def test_joint_state_decodes_as_cyclonedds(msg):
     raw = msg.serialize()
@@ -102,12 +111,11 @@ def test_joint_state_decodes_as_cyclonedds(msg):
     assert _same(fc.decode_joint_state(theirs_raw), msg)
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@FUZZ
 @given(msg=ARRAYS)
 def test_float64_multi_array_bytes_and_decode(msg):
     ours = fc.encode_float64_multi_array(msg)
-    assert ours == msg.serialize()
-    assert ours == bytes(TS.serialize_cdr(_rosbags_array(msg), 'std_msgs/msg/Float64MultiArray'))
+    _bytes_equal_cyclonedds_and_rosbags(ours, msg, _rosbags_array(msg), 'std_msgs/msg/Float64MultiArray')
     back = fc.decode_float64_multi_array(ours)
     theirs = m.Float64MultiArray.deserialize(ours)
     assert back.layout == theirs.layout and type(back.data) is list
@@ -180,3 +188,37 @@ def test_unencodable_values_raise_like_cyclonedds():
         msg.serialize()
     with pytest.raises(type(theirs.value)):
         fc.encode_joint_state(msg)
+
+
+_KEY_VALUES = st.lists(st.builds(m.KeyValue, key=_TEXT, value=_TEXT), max_size=4)
+DIAGNOSTICS = st.builds(m.DiagnosticArray, header=st.builds(m.Header, stamp=_TIME, frame_id=_TEXT), status=st.lists(
+    st.builds(m.DiagnosticStatus, level=st.integers(0, 127),   # rosbags packs `byte` signed name=_TEXT, message=_TEXT, hardware_id=_TEXT,
+              values=_KEY_VALUES), max_size=3))
+
+
+def _rosbags_diagnostics(msg):
+    types = TS.types
+    header = types['std_msgs/msg/Header'](stamp=types['builtin_interfaces/msg/Time'](
+        sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec), frame_id=msg.header.frame_id)
+    status = [types['diagnostic_msgs/msg/DiagnosticStatus'](
+        level=s.level, name=s.name, message=s.message, hardware_id=s.hardware_id,
+        values=[types['diagnostic_msgs/msg/KeyValue'](key=kv.key, value=kv.value) for kv in s.values])
+        for s in msg.status]
+    return types['diagnostic_msgs/msg/DiagnosticArray'](header=header, status=status)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(msg=DIAGNOSTICS)
+def test_diagnostics_bytes_equal_cyclonedds_and_rosbags(msg):
+    ours = fc.ENCODERS[m.DiagnosticArray](msg)
+    assert ours == msg.serialize()
+    assert ours == bytes(TS.serialize_cdr(_rosbags_diagnostics(msg), 'diagnostic_msgs/msg/DiagnosticArray'))
+
+
+def test_diagnostics_out_of_range_level_goes_to_the_generic_encoder():
+    msg = m.DiagnosticArray(status=[m.DiagnosticStatus(level=-3)])    # not an octet
+    with pytest.raises(Exception) as ours:
+        fc.encode_diagnostic_array(msg)
+    with pytest.raises(Exception) as generic:
+        msg.serialize()
+    assert type(ours.value) is type(generic.value)

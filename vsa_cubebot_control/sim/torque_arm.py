@@ -21,7 +21,15 @@ import pinocchio as pin
 
 from ..errors import InputError
 from ..servo.friction import FrictionModel, SigmoidFriction
+from ..servo.kernel import choose as choose_kernel
 from ..servo.robot_model import RobotModel
+
+try:
+    from . import _torque_arm_kernel
+    KERNEL_IMPORT_ERROR = ''
+except ImportError as exc:          # not built (no compiler at install time): the Python step
+    _torque_arm_kernel = None
+    KERNEL_IMPORT_ERROR = str(exc)
 
 Controller = Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
@@ -55,7 +63,7 @@ class TorqueArmSim:
 
     def __init__(self, robot: RobotModel, dt: float = 0.001, q0=None, qdot0=None,
                  friction: Union[FrictionModel, SigmoidFriction, None] = None, torque_offset=None,
-                 fast: bool = True):
+                 fast: bool = True, kernel: str = 'auto'):
         if not (0 < dt <= 0.001 + 1e-12):
             raise InputError('dt', dt, 'a physics step in (0, 0.001] s (1 kHz or faster)')
         n = robot.nv
@@ -82,6 +90,9 @@ class TorqueArmSim:
         #: the lean step (same numbers as ``fast=False``, the plain reference :meth:`step`) for the
         #: plain FrictionModel plant without a clamp, the 1 kHz loop's case; anything else: reference
         self.fast = bool(fast)
+        #: the lean step's arithmetic in C (sim/_torque_arm_kernel.c) where built: 'auto', 'compiled', 'python'
+        self.compiled = self.fast and choose_kernel(kernel, _torque_arm_kernel, KERNEL_IMPORT_ERROR,
+                                                    'compiled sim step (sim._torque_arm_kernel)')
         iu = np.triu_indices(n, 1)
         self._upper, self._lower = iu[0] * n + iu[1], iu[1] * n + iu[0]
         self._A = np.zeros((n, n))
@@ -204,6 +215,19 @@ class TorqueArmSim:
                 raise InputError('tau', tau, f'{len(v)} finite joint torques (Nm)')
         self.effort[:] = tau
         pin.computeAllTerms(model, data, q, v)
+        if self.compiled:
+            fr = self.friction
+            q_new, v_new = np.empty(len(v)), np.empty(len(v))
+            try:
+                _torque_arm_kernel.step(data.M, data.nle, q, v, tau, self.torque_offset, fr.viscous, fr.coulomb,
+                                        fr.stiction, fr.stribeck_velocity, dt, self._stuck, self._slide_dir,
+                                        self.friction_torque, q_new, v_new)
+            except ValueError:            # e.g. M + dt D not positive definite: the Python step below
+                pass
+            else:
+                self.qdot, self.q = v_new, q_new
+                self.t += dt
+                return
         A = self._A
         flat = A.reshape(-1)
         flat[:] = data.M.reshape(-1)
@@ -226,7 +250,7 @@ class TorqueArmSim:
         rhs = [((t + o) - nl + f) * dt for t, o, nl, f in
                zip(tau.tolist(), self.torque_offset.tolist(), data.nle.tolist(), f_expl)]
         self.friction_torque[:] = f_expl
-        dv = self._solve_stick_slip_fast(A, np.array(rhs), v, fr)
+        dv = self._solve_stick_slip(A, np.array(rhs), v, fr)
         v_new = (v + dv).tolist()
         # stuck joints and slide directions after the solve (a breakaway changes both)
         for i, (vn, vi, st, si, sd) in enumerate(zip(v_new, vl, self._stuck.tolist(), s, self._slide_dir.tolist())):
@@ -239,8 +263,10 @@ class TorqueArmSim:
         self.q = q + dt * self.qdot
         self.t += dt
 
-    def _solve_stick_slip_fast(self, A, rhs, v, fr) -> np.ndarray:
-        """:meth:`_solve_stick_slip` with the index sets of each stuck pattern computed once."""
+    def _solve_stick_slip(self, A, rhs, v, fr) -> np.ndarray:
+        """Velocity change ``dv`` of the implicit step with stuck joints held (dv = -v) and, while a
+        stuck joint would need more than its stiction torque, that joint breaking away (the worst
+        first); the index sets of each stuck pattern are computed once and cached. Both steps use it."""
         n = len(v)
         stuck = self._stuck
         for _ in range(n + 1):
@@ -257,31 +283,7 @@ class TorqueArmSim:
                 dv[f] = np.linalg.solve(A[ff], rhs[f] - A[fs] @ dv[st])
             if not any_stuck:
                 return dv
-            need = (A[st] @ dv - rhs[st]) / self.dt
-            ratio = np.abs(need) / fr.stiction[idx]
-            worst = int(np.argmax(ratio))
-            if ratio[worst] <= 1.0:
-                self.friction_torque[idx] = need
-                return dv
-            j = idx[worst]
-            stuck[j] = False
-            self._slide_dir[j] = -np.sign(need[worst])
-            rhs[j] += self.dt * (-fr.stiction[j] * self._slide_dir[j])
-        return dv
-
-    def _solve_stick_slip(self, A, rhs, v, fr) -> np.ndarray:
-        n = len(v)
-        stuck = self._stuck
-        for _ in range(n + 1):
-            dv = np.empty(n)
-            f = ~stuck
-            dv[stuck] = -v[stuck]
-            if np.any(f):
-                dv[f] = np.linalg.solve(A[np.ix_(f, f)], rhs[f] - A[np.ix_(f, stuck)] @ dv[stuck])
-            if not np.any(stuck):
-                return dv
-            need = (A[stuck] @ dv - rhs[stuck]) / self.dt       # friction torque the stuck joints need
-            idx = np.flatnonzero(stuck)
+            need = (A[st] @ dv - rhs[st]) / self.dt       # friction torque the stuck joints need
             ratio = np.abs(need) / fr.stiction[idx]
             worst = int(np.argmax(ratio))
             if ratio[worst] <= 1.0:
