@@ -255,15 +255,25 @@ class RosTransport(Transport):
         return SetParametersResult(bool(result.successful), str(result.reason))
 
     def add_on_set_parameters_callback(self, callback: OnSetCallback) -> None:
+        """Callbacks run in registration order, as on the dds backend (rclpy itself calls the newest
+        first): a table's range guard (declare_table) sees a change before the node's own callback."""
         from rcl_interfaces.msg import SetParametersResult as RclResult
+        callbacks = self.__dict__.setdefault('_on_set_callbacks', [])
+        callbacks.append(callback)
+        if len(callbacks) > 1:
+            return
 
         def adapter(params: List[Parameter]) -> Any:
-            try:
-                ours = _as_result(callback({p.name: p.value for p in params}))
-            except Exception as exc:  # noqa: BLE001 - a raising validator rejects the change
-                self.logger.error(f'exception in on-set-parameters callback: {exc!r}')
-                ours = SetParametersResult(False, f'validator raised {exc!r}')
-            return RclResult(successful=ours.successful, reason=ours.reason)
+            changes = {p.name: p.value for p in params}
+            for cb in list(callbacks):
+                try:
+                    ours = _as_result(cb(dict(changes)))
+                except Exception as exc:  # noqa: BLE001 - a raising validator rejects the change
+                    self.logger.error(f'exception in on-set-parameters callback: {exc!r}')
+                    ours = SetParametersResult(False, f'validator raised {exc!r}')
+                if not ours.successful:
+                    return RclResult(successful=False, reason=ours.reason)
+            return RclResult(successful=True, reason='')
         self.node.add_on_set_parameters_callback(adapter)
 
     # ---- execution
