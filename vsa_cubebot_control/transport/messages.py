@@ -398,6 +398,67 @@ class ListParametersResult(IdlStruct, typename='rcl_interfaces::msg::dds_::ListP
 
 
 # --------------------------------------------------------------------------------------------
+# lifecycle_msgs (the managed-node interface, see .lifecycle and .lifecycle_services)
+
+
+@dataclass
+class State(IdlStruct, typename='lifecycle_msgs::msg::dds_::State_'):
+    """A lifecycle state: ``id`` (the ``PRIMARY_STATE_*`` / ``TRANSITION_STATE_*`` class constants)
+    and its ``label`` (``'unconfigured'``, ``'inactive'``, ``'active'``, ``'finalized'``, ...)."""
+    id: t.uint8 = 0
+    label: str = ''
+
+
+@dataclass
+class Transition(IdlStruct, typename='lifecycle_msgs::msg::dds_::Transition_'):
+    """A lifecycle transition: ``id`` (the ``TRANSITION_*`` class constants) and ``label``
+    (``'configure'``, ``'activate'``, ``'transition_success'``, ...); a request may give either."""
+    id: t.uint8 = 0
+    label: str = ''
+
+
+@dataclass
+class TransitionDescription(IdlStruct, typename='lifecycle_msgs::msg::dds_::TransitionDescription_'):
+    transition: Transition = field(default_factory=Transition)
+    start_state: State = field(default_factory=State)
+    goal_state: State = field(default_factory=State)
+
+
+@dataclass
+class TransitionEvent(IdlStruct, typename='lifecycle_msgs::msg::dds_::TransitionEvent_'):
+    """One transition taken (``~/transition_event``); ``timestamp`` in ns (rcl_lifecycle sends 0)."""
+    timestamp: t.uint64 = 0
+    transition: Transition = field(default_factory=Transition)
+    start_state: State = field(default_factory=State)
+    goal_state: State = field(default_factory=State)
+
+
+STATE_CONSTANTS = (
+    ('PRIMARY_STATE_UNKNOWN', 0), ('PRIMARY_STATE_UNCONFIGURED', 1), ('PRIMARY_STATE_INACTIVE', 2),
+    ('PRIMARY_STATE_ACTIVE', 3), ('PRIMARY_STATE_FINALIZED', 4), ('TRANSITION_STATE_CONFIGURING', 10),
+    ('TRANSITION_STATE_CLEANINGUP', 11), ('TRANSITION_STATE_SHUTTINGDOWN', 12), ('TRANSITION_STATE_ACTIVATING', 13),
+    ('TRANSITION_STATE_DEACTIVATING', 14), ('TRANSITION_STATE_ERRORPROCESSING', 15))
+TRANSITION_CONSTANTS = (
+    ('TRANSITION_CREATE', 0), ('TRANSITION_CONFIGURE', 1), ('TRANSITION_CLEANUP', 2), ('TRANSITION_ACTIVATE', 3),
+    ('TRANSITION_DEACTIVATE', 4), ('TRANSITION_UNCONFIGURED_SHUTDOWN', 5), ('TRANSITION_INACTIVE_SHUTDOWN', 6),
+    ('TRANSITION_ACTIVE_SHUTDOWN', 7), ('TRANSITION_DESTROY', 8),
+    ('TRANSITION_ON_CONFIGURE_SUCCESS', 10), ('TRANSITION_ON_CONFIGURE_FAILURE', 11),
+    ('TRANSITION_ON_CONFIGURE_ERROR', 12), ('TRANSITION_ON_CLEANUP_SUCCESS', 20),
+    ('TRANSITION_ON_CLEANUP_FAILURE', 21), ('TRANSITION_ON_CLEANUP_ERROR', 22),
+    ('TRANSITION_ON_ACTIVATE_SUCCESS', 30), ('TRANSITION_ON_ACTIVATE_FAILURE', 31),
+    ('TRANSITION_ON_ACTIVATE_ERROR', 32), ('TRANSITION_ON_DEACTIVATE_SUCCESS', 40),
+    ('TRANSITION_ON_DEACTIVATE_FAILURE', 41), ('TRANSITION_ON_DEACTIVATE_ERROR', 42),
+    ('TRANSITION_ON_SHUTDOWN_SUCCESS', 50), ('TRANSITION_ON_SHUTDOWN_FAILURE', 51),
+    ('TRANSITION_ON_SHUTDOWN_ERROR', 52), ('TRANSITION_ON_ERROR_SUCCESS', 60), ('TRANSITION_ON_ERROR_FAILURE', 61),
+    ('TRANSITION_ON_ERROR_ERROR', 62), ('TRANSITION_CALLBACK_SUCCESS', 97), ('TRANSITION_CALLBACK_FAILURE', 98),
+    ('TRANSITION_CALLBACK_ERROR', 99))
+for _cls, _constants in ((State, STATE_CONSTANTS), (Transition, TRANSITION_CONSTANTS)):
+    for _name, _value in _constants:
+        setattr(_cls, _name, _value)
+del _cls, _constants, _name, _value
+
+
+# --------------------------------------------------------------------------------------------
 # rmw_dds_common (ROS graph discovery, topic ``ros_discovery_info``)
 
 
@@ -495,6 +556,15 @@ _DEFINITIONS: Tuple[Tuple[type, str, str], ...] = (
      'bool dynamic_typing\nrcl_interfaces/FloatingPointRange[<=1] floating_point_range\n'
      'rcl_interfaces/IntegerRange[<=1] integer_range\n'),
     (ListParametersResult, 'rcl_interfaces/msg/ListParametersResult', 'string[] names\nstring[] prefixes\n'),
+    (State, 'lifecycle_msgs/msg/State',
+     ''.join(f'uint8 {k}={v}\n' for k, v in STATE_CONSTANTS) + 'uint8 id\nstring label\n'),
+    (Transition, 'lifecycle_msgs/msg/Transition',
+     ''.join(f'uint8 {k}={v}\n' for k, v in TRANSITION_CONSTANTS) + 'uint8 id\nstring label\n'),
+    (TransitionDescription, 'lifecycle_msgs/msg/TransitionDescription',
+     'lifecycle_msgs/Transition transition\nlifecycle_msgs/State start_state\nlifecycle_msgs/State goal_state\n'),
+    (TransitionEvent, 'lifecycle_msgs/msg/TransitionEvent',
+     'uint64 timestamp\nlifecycle_msgs/Transition transition\nlifecycle_msgs/State start_state\n'
+     'lifecycle_msgs/State goal_state\n'),
     (Gid, 'rmw_dds_common/msg/Gid', 'char[16] data\n'),
     (NodeEntitiesInfo, 'rmw_dds_common/msg/NodeEntitiesInfo',
      'string<=256 node_namespace\nstring<=256 node_name\nrmw_dds_common/Gid[] reader_gid_seq\n'
@@ -822,7 +892,7 @@ __all__ = [
     'PointStamped', 'Wrench', 'WrenchStamped', 'JointState', 'JointTrajectoryPoint', 'JointTrajectory',
     'Path', 'KeyValue', 'DiagnosticStatus', 'DiagnosticArray', 'Clock', 'Gid', 'NodeEntitiesInfo',
     'ParameterValue', 'Parameter', 'SetParametersResult', 'FloatingPointRange', 'IntegerRange',
-    'ParameterDescriptor', 'ListParametersResult',
+    'ParameterDescriptor', 'ListParametersResult', 'State', 'Transition', 'TransitionDescription', 'TransitionEvent',
     'ParticipantEntitiesInfo', 'MessageInfo', 'FieldSpec', 'info', 'get_type', 'ros_type_name',
     'dds_type_name', 'all_types', 'definition', 'schema_text', 'type_hash', 'composite_type_hash',
     'serialize', 'deserialize',

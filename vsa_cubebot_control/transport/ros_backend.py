@@ -172,7 +172,9 @@ class RosTransport(Transport):
                 return response
             for f in msgs.info(st.response).fields:
                 value = getattr(ours, f.name)
-                setattr(response, f.name, to_ros(value) if '/' in f.base else value)
+                if '/' in f.base:   # nested messages, alone or in a sequence (State[] available_states)
+                    value = [to_ros(v) for v in value] if f.array else to_ros(value)
+                setattr(response, f.name, value)
             return response
         service = self.node.create_service(ros_srv, name, callback)
         return _RosService(service, service.srv_name if hasattr(service, 'srv_name') else name, srv_type)

@@ -10,7 +10,8 @@ and rmw compute.
 
 Mirrored: the ``rosbag2_interfaces`` services of ``ros2 bag play`` (Pause, Resume,
 TogglePaused, PlayNext, SetRate, IsPaused, GetRate, Seek), texts from rosbag2's
-``rosbag2_interfaces/srv/*.srv`` (Jazzy), comments dropped.
+``rosbag2_interfaces/srv/*.srv`` (Jazzy), and the ``lifecycle_msgs`` services of a managed node
+(ChangeState, GetState, GetAvailableStates, GetAvailableTransitions), comments dropped.
 
 On the ``dds`` backend a service is carried as rmw_cyclonedds carries it (see
 :mod:`.param_services`): :func:`wire_struct` builds the request / response IdlStruct with the
@@ -131,6 +132,21 @@ GetRate = _define('rosbag2_interfaces/srv/GetRate', _NONE,
 Seek = _define('rosbag2_interfaces/srv/Seek',
                ('builtin_interfaces/Time time\n', {'time': msgs.Time}, {'time': msgs.Time}), _SUCCESS)
 
+# lifecycle_msgs (the managed-node services, :mod:`.lifecycle_services`); texts from lifecycle_msgs/srv (Jazzy)
+ChangeState = _define('lifecycle_msgs/srv/ChangeState',
+                      ('lifecycle_msgs/Transition transition\n', {'transition': msgs.Transition},
+                       {'transition': msgs.Transition}), _SUCCESS)
+GetState = _define('lifecycle_msgs/srv/GetState', _NONE,
+                   ('lifecycle_msgs/State current_state\n', {'current_state': msgs.State},
+                    {'current_state': msgs.State}))
+GetAvailableStates = _define('lifecycle_msgs/srv/GetAvailableStates', _NONE,
+                             ('lifecycle_msgs/State[] available_states\n',
+                              {'available_states': t.sequence[msgs.State]}, {'available_states': list}))
+GetAvailableTransitions = _define('lifecycle_msgs/srv/GetAvailableTransitions', _NONE,
+                                  ('lifecycle_msgs/TransitionDescription[] available_transitions\n',
+                                   {'available_transitions': t.sequence[msgs.TransitionDescription]},
+                                   {'available_transitions': list}))
+
 
 def service_type(ros_type: str) -> ServiceType:
     """The :class:`ServiceType` of ``'pkg/srv/Name'``."""
@@ -145,4 +161,5 @@ def all_service_types() -> Tuple[str, ...]:
 
 
 __all__ = ['ServiceType', 'service_type', 'all_service_types', 'wire_struct', 'ServiceEventInfo',
-           'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate', 'IsPaused', 'GetRate', 'Seek']
+           'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate', 'IsPaused', 'GetRate', 'Seek',
+           'ChangeState', 'GetState', 'GetAvailableStates', 'GetAvailableTransitions']
