@@ -5,7 +5,9 @@ besides message parsing: parameter validation (every setter raises
 :class:`~vsa_cubebot_control.errors.InputError` with the reason), bumpless switching between laws,
 Cartesian error clamping, torque and torque-rate limits, NaN guards and the fallback to gravity
 compensation plus joint damping when the joint state is stale or not finite. ``step`` never
-returns a NaN or an over-limit torque.
+returns a NaN or an over-limit torque. A managed node holds it (:meth:`~CartesianStiffnessServo.hold`:
+gravity compensation + joint damping) while inactive and :meth:`~CartesianStiffnessServo.activate` restarts it
+from the current pose with a stiffness ramp (:mod:`.activation`).
 """
 
 import math
@@ -15,6 +17,7 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 
 from ..errors import InputError, UnreachableError, VsaCubebotError
+from .activation import StiffnessRamp, check_ramp_time
 from .friction import FrictionModel, SigmoidFriction
 from .ik import solve_ik
 from .laws import LAWS, Cycle, Gains, Limits, StiffnessLaw, law_name
@@ -124,7 +127,7 @@ def _positive(value, name: str, allow_inf: bool = False) -> float:
 class ServoStatus:
     """Diagnostics of the last :meth:`CartesianStiffnessServo.step`."""
 
-    mode: str = 'idle'               # 'servo', 'fallback' or 'idle' (no step yet)
+    mode: str = 'idle'               # 'servo', 'fallback', 'inactive' (held, see hold()) or 'idle' (no step yet)
     reason: str = ''
     algorithm: str = ''
     blending: bool = False
@@ -216,6 +219,11 @@ class CartesianStiffnessServo:
         self._target_version = 0
         self._ik_version = -1
         self._q_d: Optional[np.ndarray] = None
+        # activation (lifecycle): held = gravity + joint damping; the ramp scales the stiffness terms
+        self.active = True
+        self.activation_ramp_s = 0.0
+        self._ramp: Optional[StiffnessRamp] = None
+        self._stiffness_scale = 1.0
         # cycle buffers
         self._e = np.zeros(6)
         self._cycle = Cycle(q=np.zeros(n), qdot=np.zeros(n), kin=self.kin, J=self.kin.J, e=self._e)
@@ -325,6 +333,36 @@ class CartesianStiffnessServo:
                 raise InputError('self_motion_target', target, 'a finite angle (rad)')
             self.elbow_target = wrap_angle(t)
             self._elbow_explicit = True
+
+    def set_activation_ramp(self, seconds) -> None:
+        """Time (s, >= 0) over which :meth:`activate` ramps the stiffness from 0 to the commanded one."""
+        self.activation_ramp_s = check_ramp_time(seconds)
+
+    # ---------------------------------------------------------------- activation (managed node)
+    def hold(self) -> None:
+        """Stop servoing: every step commands gravity compensation + joint damping (the fallback
+        torque, ``status.mode == 'inactive'``) until :meth:`activate`."""
+        self.active = False
+        self._ramp = None
+        self._stiffness_scale = 1.0
+
+    def activate(self) -> None:
+        """Servo again: the target becomes the pose (and elbow angle, unless set explicitly) of the
+        next step, the stiffness ramps up over ``activation_ramp_s`` from that step on
+        (:class:`.activation.StiffnessRamp`), and the switch from the hold torque blends over
+        ``blend_time``: nothing jumps."""
+        self.p_d = self.R_d = None
+        self._target_version += 1
+        if not self._elbow_explicit:
+            self.elbow_target = None
+        self._ramp = StiffnessRamp(self.activation_ramp_s) if self.activation_ramp_s > 0 else None
+        self._stiffness_scale = 0.0 if self._ramp is not None else 1.0
+        self.active = True
+
+    @property
+    def stiffness_scale(self) -> float:
+        """The activation ramp's factor on the stiffness terms at the last step (1: full stiffness)."""
+        return self._stiffness_scale
 
     def set_error_frame(self, frame: str) -> None:
         """'world' (reference-frame) or 'tool' (end-effector) error and Jacobian coordinates."""
@@ -466,7 +504,7 @@ class CartesianStiffnessServo:
             'max_translation_error': lambda v: self.set_max_cartesian_error(v, self.max_rotation_error),
             'max_rotation_error': lambda v: self.set_max_cartesian_error(self.max_translation_error, v),
             'stale_timeout': self.set_stale_timeout, 'damping_update_cycles': self.set_damping_update_cycles,
-            'max_future_stamp': self.set_max_future_stamp,
+            'max_future_stamp': self.set_max_future_stamp, 'activation_ramp_s': self.set_activation_ramp,
             'position_margin': lambda v: self.set_state_limits(v, self.velocity_factor),
             'velocity_factor': lambda v: self.set_state_limits(self.position_margin, v),
         }
@@ -513,7 +551,14 @@ class CartesianStiffnessServo:
         else:
             reason = self.non_physical(q, qdot)
         raw = None
-        if not reason:
+        held = not reason and not self.active
+        if held:
+            reason = 'inactive: holding with gravity compensation + joint damping'
+        elif not reason:
+            if self._ramp is not None:
+                self._stiffness_scale = self._ramp.scale(t)
+                if self._ramp.done(t):
+                    self._ramp = None
             try:
                 raw = self._servo(q, qdot, t)
             except VsaCubebotError as exc:
@@ -524,7 +569,7 @@ class CartesianStiffnessServo:
                 reason, raw = 'law produced a non-finite torque', None
         if raw is None:
             raw = self._fallback(q, qdot)
-            status.mode, status.reason = 'fallback', reason
+            status.mode, status.reason = ('inactive' if held else 'fallback'), reason
             self._switch_pending = self._last_raw is not None   # re-enter the law without a jump
         else:
             status.mode, status.reason = 'servo', ''
@@ -541,6 +586,9 @@ class CartesianStiffnessServo:
             self._target_version += 1
         e = pose_error(kin.p, kin.R, self.p_d, self.R_d, self.error_frame, out=self._e)
         self.status.error_clamped = self.limits.clamp_error(e)
+        scale = self._stiffness_scale                  # < 1 while an activation ramps the stiffness up
+        if scale != 1.0:
+            e *= scale
         if self.error_frame == 'tool':
             RT = kin.R.T
             np.dot(RT, kin.J[:3], out=self._J[:3])
@@ -562,7 +610,7 @@ class CartesianStiffnessServo:
             self.status.self_motion = st
             if law.needs_elbow and st.ok:
                 cycle.j_e = self.elbow.row
-                cycle.e_psi = wrap_angle(self.elbow_target - psi)
+                cycle.e_psi = scale * wrap_angle(self.elbow_target - psi)
         if law.needs_ik:
             if self._ik_version != self._target_version:
                 self._ik_version = self._target_version      # one attempt per target, not per cycle
@@ -570,7 +618,7 @@ class CartesianStiffnessServo:
                 self._q_d = solve_ik(self.robot.kinematics(), self.p_d, self.R_d, q)
             if self._q_d is None:
                 raise UnreachableError('no inverse-kinematics solution for the target (law 2)')
-            cycle.q_d = self._q_d
+            cycle.q_d = self._q_d if scale == 1.0 else q + scale * (self._q_d - q)
         return law, kin, gains, e, cycle
 
     def _servo(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
