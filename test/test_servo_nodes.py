@@ -752,8 +752,8 @@ def test_servo_diagnostics_wait_for_the_next_command_while_joint_states_flow():
         assert events == ['diag']
         state = JointState(header=Header(stamp=Time(sec=0, nanosec=0)), name=JOINTS, position=FIGURE3,
                            velocity=[0.0] * 7)
-        node._on_joint_state(state)                       # one cycle: one command (+ the mode change)
-        assert events == ['diag', 'cmd', 'diag']
+        node._on_joint_state(state)                       # one cycle: one command (+ the mode change to
+        assert events == ['diag', 'cmd', 'diag', 'diag']  # inactive, + autostart's lifecycle activate)
         del events[:]
         node._on_diagnostics_timer()                      # states flow: deferred ...
         assert events == [] and node._diagnostics_due

@@ -30,6 +30,15 @@ position limits by ``position_margin`` or beyond ``velocity_factor`` x the URDF 
 or a failing law -> gravity compensation plus joint
 damping only (the core's ``fallback``), reported on /diagnostics (level WARN) and in the log.
 Published torques are always finite and within ``torque_limit``.
+
+Lifecycle (a managed node, :mod:`..transport.lifecycle_services`: ``~/change_state``,
+``~/get_state``, ... and ``~/transition_event``, so ``ros2 lifecycle set /cartesian_stiffness_servo
+activate`` works on both transports): unconfigured / finalized -> no torque command at all;
+inactive -> gravity compensation + joint damping only (the core's ``hold``); ``activate`` ->
+the target becomes the current pose and the stiffness ramps up over ``activation_ramp_s``
+(smoothstep), blended from the hold torque (``activate`` fails, back to inactive, without a fresh
+valid joint state); ``deactivate`` -> hold again. ``autostart`` (default true: the demo and the
+launch files behave as before) configures at start and activates at the first valid joint state.
 """
 
 import math
@@ -44,6 +53,8 @@ from ..errors import InputError, VsaCubebotError
 from ..arm_setup import load_arm
 from ..servo.servo import CartesianStiffnessServo, JointStateMapper
 from ..transport import QoS, SetParametersResult, Transport, run_node
+from ..transport.lifecycle import INACTIVE
+from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayLayout, Point,
                                   Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped)
 from ._diagnostics import ERROR, OK, WARN, single_status_array
@@ -60,7 +71,7 @@ CORE_PARAMETERS = (
     'algorithm', 'stiffness', 'joint_damping', 'damping_ratio', 'cartesian_damping', 'joint_space_damping',
     'error_frame', 'tool', 'reference', 'self_motion_stiffness', 'self_motion_damping', 'self_motion_target',
     'torque_limit', 'torque_rate_limit', 'max_translation_error', 'max_rotation_error', 'stale_timeout',
-    'max_future_stamp', 'position_margin', 'velocity_factor')
+    'max_future_stamp', 'position_margin', 'velocity_factor', 'activation_ramp_s')
 
 
 class CartesianStiffnessServoNode:
@@ -107,6 +118,8 @@ class CartesianStiffnessServoNode:
                    'to zero over this time (s)', read_only=True)
         friction = dp('friction_compensation', True, description='add the model viscous + Coulomb friction '
                       'torque (never stiction, as in the paper)', read_only=True)
+        autostart = dp('autostart', True, description='configure at start and activate at the first valid joint '
+                       'state; false: stay unconfigured (no torque) until ros2 lifecycle set', read_only=True)
 
         values: Dict[str, Any] = {
             'algorithm': dp('algorithm', 'jacobian_transpose', description='control law: jacobian_transpose (6), '
@@ -147,10 +160,13 @@ class CartesianStiffnessServoNode:
                                   'more than this (rad) are non-physical -> fallback'),
             'velocity_factor': dp('velocity_factor', 3.0, description='joint velocities beyond this many times '
                                   'the URDF velocity limits are non-physical -> fallback'),
+            'activation_ramp_s': dp('activation_ramp_s', 0.5, description='on activate the stiffness ramps from 0 '
+                                    'to the commanded one over this time (s, >= 0; smoothstep)', range_=(0.0, 60.0)),
         }
         # an invalid start value raises InputError; run_node logs it and exits with status 2
         self.servo = CartesianStiffnessServo(robot, friction=setup.compensation if friction else None,
                                              blend_time=blend, fallback_damping=setup.joint_damping)
+        self.servo.hold()                                      # nothing but gravity + damping until activated
         for name in CORE_PARAMETERS:
             self._apply(name, values[name])
         self._lock = threading.Lock()
@@ -195,7 +211,55 @@ class CartesianStiffnessServoNode:
         transport.create_timer(watchdog, self._on_timer)
         self._diagnostics_due = False
         transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
+        self._commanding = False    # configured (inactive or active): torque commands go out
+        self.lifecycle = LifecycleInterface(transport, {
+            'configure': self._on_configure, 'activate': self._on_activate, 'deactivate': self._on_deactivate,
+            'cleanup': self._on_cleanup, 'shutdown': self._on_cleanup, 'error': self._on_cleanup},
+            on_state=lambda _state: self.publish_diagnostics())
+        self._autostart_pending = bool(autostart)
+        if autostart:
+            self.lifecycle.trigger('configure')
         freeze_startup_objects()    # no multi-ms full GC pauses in the 1 kHz loop
+
+    # ------------------------------------------------------------ lifecycle
+    def _on_configure(self, _previous: int) -> bool:
+        with self._lock:
+            self.servo.hold()
+        self._commanding = True
+        return True
+
+    def _activation_problem(self) -> str:
+        """Why the servo cannot take the current pose as its target now ('' if it can)."""
+        if self._q is None:
+            return 'no joint state received yet on /joint_states'
+        age = time.monotonic() - self._last_state_mono
+        if age > self._stale_timeout:
+            return f'the last joint state arrived {age:.3f} s ago (stale_timeout {self._stale_timeout:g} s)'
+        if self.servo.status.mode == 'fallback':
+            return self.servo.status.reason
+        return ''
+
+    def _on_activate(self, _previous: int) -> bool:
+        problem = self._activation_problem()
+        if problem:
+            self.t.logger.error(f'activate refused: {problem}')
+            return False
+        with self._lock:
+            self.servo.activate()
+        return True
+
+    def _on_deactivate(self, _previous: int) -> bool:
+        with self._lock:
+            self.servo.hold()
+        return True
+
+    def _on_cleanup(self, _previous: int) -> bool:
+        """cleanup, shutdown and error processing: stop commanding (no torque at all)."""
+        self._commanding = False
+        self._autostart_pending = False
+        with self._lock:
+            self.servo.hold()
+        return True
 
     # ------------------------------------------------------------ parameters
     def _apply(self, name: str, value: Any) -> None:
@@ -297,6 +361,8 @@ class CartesianStiffnessServoNode:
             self.publish_diagnostics()
 
     def _cycle(self) -> None:
+        if not self._commanding:                  # unconfigured / finalized: no torque command at all
+            return
         t0 = time.perf_counter()
         now = self.t.now()
         with self._lock:
@@ -314,16 +380,21 @@ class CartesianStiffnessServoNode:
         self.cycles += 1
         self.clamped_cycles += clamped
         self.saturated_cycles += saturated
-        if mode != 'servo':
+        if mode == 'fallback':
             self.fallback_cycles += 1
         if mode != self._mode:
             self._mode = mode
             if mode == 'fallback':
                 self.t.logger.warning(f'fallback to gravity compensation + joint damping: {reason}',
                                       throttle_duration_sec=1.0)
+            elif mode == 'inactive':
+                self.t.logger.info('inactive: holding with gravity compensation + joint damping')
             else:
                 self.t.logger.info(f'servoing with {status.algorithm}')
             self.publish_diagnostics()
+        if self._autostart_pending and mode == 'inactive' and self.lifecycle.state == INACTIVE:
+            self._autostart_pending = False       # the first joint state the servo accepted: activate
+            self.lifecycle.trigger('activate')
         if self.cycles % self.publish_divider == 0:
             self._publish_feedback(mode == 'servo')
         if self._diagnostics_due:
@@ -347,15 +418,21 @@ class CartesianStiffnessServoNode:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""
         self._diagnostics_due = False
         st = self.servo.status
-        if self._q is None:
+        lifecycle = self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured'
+        if not self._commanding:
+            level, message = WARN, f'{lifecycle}: no torque commands (ros2 lifecycle set ... configure)'
+        elif self._q is None:
             level, message = WARN, 'waiting for joint states on /joint_states'
+        elif st.mode == 'inactive' or lifecycle == 'inactive':
+            level, message = OK, 'inactive: holding with gravity compensation + joint damping'
         elif st.mode == 'fallback':
             level, message = WARN, f'fallback (gravity compensation + joint damping): {st.reason}'
         elif st.mode == 'servo':
             level, message = OK, f'servoing ({st.algorithm})'
         else:
             level, message = ERROR, f'unexpected mode {st.mode}'
-        values = [('mode', 'waiting' if self._q is None else st.mode), ('reason', st.reason),
+        values = [('mode', 'waiting' if self._q is None else st.mode), ('lifecycle', lifecycle),
+                  ('stiffness_scale', f'{self.servo.stiffness_scale:.3f}'), ('reason', st.reason),
                   ('algorithm', st.algorithm), ('blending', st.blending), ('error_clamped', st.error_clamped),
                   ('saturated_joints', ' '.join(j for j, s in zip(self.joints, st.saturated) if s)),
                   ('rate_limited_joints', ' '.join(j for j, s in zip(self.joints, st.rate_limited) if s)),
