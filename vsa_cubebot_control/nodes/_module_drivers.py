@@ -41,7 +41,7 @@ class SimModules(ModuleDriver):
     """``vsa_cube_sim`` over topics: ``/vsa_cubes/command`` out, ``/vsa_cube_sim/measurements`` in."""
 
     def __init__(self, bridge: Any, use_sim_time: bool) -> None:
-        transport = bridge.t
+        transport = bridge.transport
         self.transport = transport
         self.pub = transport.create_publisher(JointTrajectory, COMMAND_TOPIC, QoS.COMMAND)
         self.cmd = JointTrajectory(joint_names=list(bridge.plan_names),

@@ -38,6 +38,13 @@ until a plan publisher is back. Every reference is range-checked again before it
 if outside, never sent (the last safe one is repeated, ``rejected_commands``). Numeric parameters
 are range-checked (the ranges of :data:`PARAMETERS`) at start-up and on every change. The serial path clamps references to the firmware position limit
 (WARN). Nothing allocates in the tick beyond the outgoing message.
+
+Lifecycle (a managed node, :mod:`..transport.lifecycle_services`; ``ros2 lifecycle set
+/module_bridge deactivate`` works on both transports): unconfigured / finalized -> no command to
+the modules; inactive -> the playback stands still and the last reference sent is repeated
+(nothing is sent if none was ever sent); ``activate`` -> the playback resumes from where it stood
+(phase 0 the first time), so the reference continues without a jump. ``autostart`` (default true:
+the demo and the launch files behave as before) configures and activates at start.
 """
 
 import sys
@@ -53,6 +60,8 @@ from ..design_setup import load_chain
 from ..errors import ConfigError, VsaCubebotError
 from ..sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
 from ..transport import QoS, Transport, run_node
+from ..transport.lifecycle import ACTIVE, INACTIVE
+from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.messages import JointState, JointTrajectory
 from ..transport.parameter_table import Param, declare_table
 from ..vsa.gravity_compensation import gravity_compensated_equilibrium
@@ -85,12 +94,14 @@ PARAMETERS = (
     Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),
     Param('arm_config', '', "arm chain ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
     Param('world_config', '', "links/gravity ('' = installed config/vsa_cube_sim.yaml)", read_only=True),
+    Param('autostart', True, 'configure and activate at start; false: send nothing until ros2 lifecycle set '
+          '/module_bridge configure, activate', read_only=True),
 )
 
 
 class ModuleBridge:
     def __init__(self, transport: Transport) -> None:
-        t = self.t = transport
+        t = self.transport = transport
         p = declare_table(t, PARAMETERS)
         self.rate_hz = p['rate_hz']
         if not self.rate_hz > 0:
@@ -131,6 +142,7 @@ class ModuleBridge:
         self.holding = False
         self.hold_reason = ''
         self.held_phase = 0.0
+        self.paused = True                         # not active (lifecycle): the playback stands at held_phase
         self.plans = 0
         self.ticks = 0
         self._tick_wall: List[float] = []
@@ -166,16 +178,34 @@ class ModuleBridge:
         self._diag_every = max(1, int(round(self.diag_period * self.rate_hz)))
         t.create_timer(1.0 / self.rate_hz, self._tick)
         t.create_timer(1.0, self._slow_check)
+        self.lifecycle = LifecycleInterface(t, {'activate': self._on_activate, 'deactivate': self._on_deactivate},
+                                            on_state=lambda _state: self._publish_diagnostics(self.transport.now()))
+        if p['autostart']:
+            self.lifecycle.trigger('configure')
+            self.lifecycle.trigger('activate')
+
+    # ------------------------------------------------------------------ lifecycle
+    def _on_activate(self, _previous: int) -> bool:
+        """Play again from the phase the playback stood at (0 before the first activation)."""
+        self.play_start = self.transport.now() - self.held_phase
+        self.paused = False
+        return True
+
+    def _on_deactivate(self, _previous: int) -> bool:
+        """Stop the playback where it is; the tick keeps repeating the last reference sent."""
+        self.held_phase = self._phase(self.transport.now())
+        self.paused = True
+        return True
 
     # ------------------------------------------------------------------ configuration
     def _param_or(self, name: str, default: Any) -> Any:
         try:
-            return self.t.get_parameter(name)
+            return self.transport.get_parameter(name)
         except VsaCubebotError:
             return default
 
     def _on_clock(self, _msg) -> None:
-        if self.eq is not None and not np.any(np.isfinite(self.last_seen)):
+        if self.eq is not None and not np.any(np.isfinite(self.last_seen)) and self.lifecycle.state == ACTIVE:
             self._send()
 
     def _check_fixed(self, value: float) -> None:
@@ -242,17 +272,17 @@ class ModuleBridge:
             self.diag.reject('preset trajectory', str(exc))
             return
         first = self.plan_t is None
-        phase = self._phase(self.t.now()) if not first else 0.0
+        phase = self._phase(self.transport.now()) if not first else 0.0
         self.plan_t, self.plan_q, self.plan_p = t, q, p
         self._play(eq, preset)
         period = self.period = self.player.period  # the plan holds one period, end point excluded
         self.plans += 1
-        now = self.t.now()
+        now = self.transport.now()
         if first or self.holding:
             phase = self.held_phase if self.holding else 0.0
         self.play_start = now - (phase % period if self.repeat else min(phase, period))
         self.holding = False
-        self.t.logger.info(f'plan {self.plans}: {len(t)} points, period {period:g} s, '
+        self.transport.logger.info(f'plan {self.plans}: {len(t)} points, period {period:g} s, '
                            f'{"fixed stiffness %g Nm/rad" % self.fixed if self.fixed > 0 else "optimised presets"}, '
                            f'gravity compensation {"on" if self.gravity_on else "off"}')
         self.diag.set(OK, f'playing plan {self.plans}', self._diag_values())
@@ -263,7 +293,7 @@ class ModuleBridge:
         """Take the simulator's module states; a module whose values are not finite, or whose positions
         lie beyond the motor position limit plus one spring deflection, is rejected (its last good
         state is kept and it is reported WARN), never forwarded."""
-        now = self.t.now()
+        now = self.transport.now()
         n_pos, n_vel, n_eff = len(msg.position), len(msg.velocity), len(msg.effort)
         new_pos, new_vel, new_eff = self.pos.copy(), self.vel.copy(), self.eff.copy()
         seen = set()
@@ -287,7 +317,7 @@ class ModuleBridge:
                 self.last_bad[i] = now
                 kind = 'non-finite' if not np.all(np.isfinite(new_pos[block])) or not np.all(
                     np.isfinite(new_vel[block])) or not np.all(np.isfinite(new_eff[block])) else 'out-of-range'
-                self.t.logger.warning(f'module {i + 1}: {kind} measurement rejected '
+                self.transport.logger.warning(f'module {i + 1}: {kind} measurement rejected '
                                       f'(position {new_pos[block].tolist()}); keeping its last good state',
                                       throttle_duration_sec=1.0)
                 continue
@@ -303,7 +333,7 @@ class ModuleBridge:
 
     # ------------------------------------------------------------------ playing
     def _phase(self, now: float) -> float:
-        if self.holding:
+        if self.holding or self.paused:
             return self.held_phase
         return now - self.play_start
 
@@ -319,12 +349,15 @@ class ModuleBridge:
     def _tick(self) -> None:
         if self.eq is None:
             return
+        state = self.lifecycle.state
+        if state != ACTIVE and not (state == INACTIVE and self._sent_any):
+            return          # unconfigured / finalized, or inactive before any reference: the modules are not moved
         self.ticks += 1
         self._tick_wall.append(time.monotonic())
         if len(self._tick_wall) > 400:
             del self._tick_wall[:200]
-        now = self.t.now()
-        if not self.holding or not self._sent_any:
+        now = self.transport.now()
+        if state == ACTIVE and (not self.holding or not self._sent_any):
             self._reference(self._phase(now))
         self._send()
         self.driver.after_send()
@@ -335,7 +368,7 @@ class ModuleBridge:
         problem = command_violation(self._ref[:self.n], self._ref[self.n:], self._position_limits, self._preset_limits)
         if problem:   # never sent: repeat the last reference that passed (plans are checked too, so rare)
             self.rejected_commands += 1
-            self.t.logger.error(f'command not sent: {problem}; holding the last safe reference',
+            self.transport.logger.error(f'command not sent: {problem}; holding the last safe reference',
                                 throttle_duration_sec=1.0)
             if not self._sent_any:
                 return
@@ -349,7 +382,7 @@ class ModuleBridge:
     def take_measurement(self, j: int, positions: np.ndarray) -> None:
         """Module ``j`` answered with motor 1, motor 2 and shaft positions (rad): keep and publish them
         (velocities by difference with its previous answer)."""
-        now = self.t.now()
+        now = self.transport.now()
         dt = now - self.last_seen[j]
         if np.isfinite(dt) and dt > 0:
             self.vel[3 * j:3 * j + 3] = (positions - self.pos[3 * j:3 * j + 3]) / dt
@@ -359,35 +392,35 @@ class ModuleBridge:
         self.fail_count[j] = 0
         names = self.state_names[3 * j:3 * j + 3]
         self.state_pub.publish(joint_state_msg(names, positions, self.vel[3 * j:3 * j + 3], [0.0, 0.0, 0.0],
-                                               self.t.now_msg()))
+                                               self.transport.now_msg()))
 
     def module_failed(self, j: int, reason: str) -> None:
         """Module ``j`` did not answer (``reason``): ERROR after ``bus_failures_for_error`` in a row."""
         self.fail_count[j] += 1
         if self.fail_count[j] >= self.fail_limit and not self.module_error[j]:
-            self.t.logger.error(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=1.0)
+            self.transport.logger.error(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=1.0)
             self.module_error[j] = reason
         elif self.fail_count[j] < self.fail_limit:
-            self.t.logger.warning(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=5.0)
+            self.transport.logger.warning(f'module {j + 1} (id {self.specs[j].device_id}): {reason}', throttle_duration_sec=5.0)
 
     # ------------------------------------------------------------------ supervision
     def _slow_check(self) -> None:
         """Hold when the plan's publisher is gone; resume when it is back."""
         if self.eq is None:
-            self._publish_diagnostics(self.t.now())
+            self._publish_diagnostics(self.transport.now())
             return
         publishers = self.plan_sub.get_publisher_count()
         if publishers == 0 and not self.holding:
-            self.held_phase = self._phase(self.t.now())
+            self.held_phase = self._phase(self.transport.now())
             self.holding = True
             self.hold_reason = 'input lost: no publisher of ' + PLAN_TOPIC
-            self.t.logger.warning(f'holding the modules at the last reference sent ({self.hold_reason})')
+            self.transport.logger.warning(f'holding the modules at the last reference sent ({self.hold_reason})')
             self.diag.set(WARN, f'HOLD at last safe reference: {self.hold_reason}', self._diag_values())
-            self._publish_diagnostics(self.t.now())
+            self._publish_diagnostics(self.transport.now())
         elif publishers > 0 and self.holding:
             self.holding = False
-            self.play_start = self.t.now() - self.held_phase
-            self.t.logger.info('plan publisher back: playing again')
+            self.play_start = self.transport.now() - self.held_phase
+            self.transport.logger.info('plan publisher back: playing again')
             self.diag.set(OK, f'playing plan {self.plans}', self._diag_values())
 
     def _diag_values(self) -> Dict[str, object]:
@@ -398,6 +431,7 @@ class ModuleBridge:
         return {'plans': self.plans, 'ticks': self.ticks, 'rate_hz_target': self.rate_hz,
                 'rate_hz_achieved_wall': rate, 'fixed_stiffness_nm_per_rad': self.fixed,
                 'gravity_compensation': self.gravity_on, 'holding': self.holding,
+                'lifecycle': self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured',
                 'modules': self.mode, 'reference': self._ref.tolist(), 'clamped_references': self.clamped_refs,
                 'rejected_commands': self.rejected_commands, 'rejected_inputs': self.diag.rejected,
                 'rejected_measurements': int(sum(self.bad_measurements))}
@@ -411,13 +445,19 @@ class ModuleBridge:
         level = WARN if self.holding else OK
         message = (f'HOLD at last safe reference: {self.hold_reason}' if self.holding
                    else f'playing plan {self.plans}')
+        lifecycle = self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured'
+        if lifecycle == 'inactive':
+            message = ('inactive: holding the last reference sent' if self._sent_any
+                       else 'inactive: not moving the modules (no reference sent yet)')
+        elif lifecycle != 'active':
+            level, message = WARN, f'{lifecycle}: not commanding the modules'
         if self.clamped_refs and not self.holding:
             level, message = WARN, f'{message}; {self.clamped_refs} references clamped to the position limit'
         self.diag.status = diagnostic_status(level, self.diag.name, message, '', self._diag_values())
         modules = []
         for j, spec in enumerate(self.specs):
             age = now - self.last_seen[j]
-            name = f'{self.t.node_name}: cube{j + 1}'
+            name = f'{self.transport.node_name}: cube{j + 1}'
             hw = f'vsa_cube id {spec.device_id}'
             values = {'age_s': float(age) if np.isfinite(age) else -1.0,
                       'motor_1_rad': self.pos[3 * j], 'motor_2_rad': self.pos[3 * j + 1],
