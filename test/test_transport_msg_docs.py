@@ -36,6 +36,8 @@ CONTRACT = {
     '/drawing_markers/live': ('visualization_msgs/msg/MarkerArray', 'STREAM'),
     '/drawing_markers/tracking_error': ('geometry_msgs/msg/Vector3Stamped', 'STREAM'),
     '/servo_markers/markers': ('visualization_msgs/msg/MarkerArray', 'STREAM'),
+    '/cartesian_stiffness_servo/transition_event': ('lifecycle_msgs/msg/TransitionEvent', 'STREAM'),
+    '/module_bridge/transition_event': ('lifecycle_msgs/msg/TransitionEvent', 'STREAM'),
 }
 
 
