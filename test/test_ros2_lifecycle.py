@@ -140,6 +140,18 @@ class Managed:
         assert_no_rmw_warnings(res.stderr, 'ros2 ' + ' '.join(args))
         return res
 
+    def set(self, node, label, expected):
+        """``ros2 lifecycle set NODE LABEL``, then the state must be ``expected``. rmw_cyclonedds drops a
+        reply when the client's reply reader has not matched within 100 ms (rmw_send_response) and
+        ros2cli then waits for ever: on a loaded machine that happens to the rclpy node's replies, so a
+        call that times out counts if the node did take the transition (``ros2 lifecycle get``)."""
+        try:
+            res = self.cli('lifecycle', 'set', node, label, '--no-daemon', timeout=60.0)
+            assert 'Transitioning successful' in res.stdout, (node, label, res.stdout, res.stderr)
+        except subprocess.TimeoutExpired:
+            print(f'{self.backend}: ros2 lifecycle set {node} {label}: no reply within 60 s, checking the state')
+        assert self.cli('lifecycle', 'get', node, '--no-daemon').stdout.strip() == expected, (node, label)
+
     def spin(self, seconds):
         self.probe.spin_until(lambda: False, seconds)
 
@@ -194,8 +206,7 @@ def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed)
     assert g.commands_since(t0) == [], 'an unconfigured servo sent torque commands'
     listed = g.cli('lifecycle', 'list', servo, '--no-daemon').stdout
     assert '- configure [1]\n\tStart: unconfigured\n\tGoal: configuring' in listed and '- shutdown [5]' in listed, listed
-    assert 'Transitioning successful' in g.cli('lifecycle', 'set', servo, 'configure', '--no-daemon').stdout
-    assert g.cli('lifecycle', 'get', servo, '--no-daemon').stdout.strip() == 'inactive [2]'
+    g.set(servo, 'configure', 'inactive [2]')
     t1 = time.monotonic()
     g.spin(1.0)
     held = g.commands_since(t1)
@@ -204,8 +215,7 @@ def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed)
     # it carries the arm (a large, finite torque)
     assert np.abs(np.array(held)).max() > 50.0 and np.all(np.isfinite(held))
     assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'inactive', 10), g.servo_diag
-    assert 'Transitioning successful' in g.cli('lifecycle', 'set', servo, 'activate', '--no-daemon').stdout
-    assert g.cli('lifecycle', 'get', servo, '--no-daemon').stdout.strip() == 'active [3]'
+    g.set(servo, 'activate', 'active [3]')
     assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'servo'
                               and g.servo_diag.get('stiffness_scale') == '1.000', 10), g.servo_diag
     around = np.array([c for t, c in g.commands if t >= t1])
@@ -216,10 +226,9 @@ def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed)
     # a second activate is refused with the transitions that are available
     again = g.cli('lifecycle', 'set', servo, 'activate', '--no-daemon')
     assert 'Unknown transition requested' in again.stdout + again.stderr and '- deactivate [4]' in again.stdout + again.stderr
-    assert 'Transitioning successful' in g.cli('lifecycle', 'set', servo, 'deactivate', '--no-daemon').stdout
-    assert g.cli('lifecycle', 'get', servo, '--no-daemon').stdout.strip() == 'inactive [2]'
+    g.set(servo, 'deactivate', 'inactive [2]')
     assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'inactive', 10), g.servo_diag
-    assert 'Transitioning successful' in g.cli('lifecycle', 'set', servo, 'cleanup', '--no-daemon').stdout
+    g.set(servo, 'cleanup', 'unconfigured [1]')
     t2 = time.monotonic()
     g.spin(0.5)
     late = [c for t, c in g.commands if t >= t2 + 0.2]
@@ -237,6 +246,5 @@ def test_ros2_lifecycle_set_drives_the_bridge(managed):
     bridge = '/module_bridge'
     for label, state in (('configure', 'inactive [2]'), ('activate', 'active [3]'), ('deactivate', 'inactive [2]'),
                          ('shutdown', 'finalized [4]')):
-        assert 'Transitioning successful' in g.cli('lifecycle', 'set', bridge, label, '--no-daemon').stdout, label
-        assert g.cli('lifecycle', 'get', bridge, '--no-daemon').stdout.strip() == state
+        g.set(bridge, label, state)
     assert g.cli('lifecycle', 'list', bridge, '--no-daemon').stdout.strip() == ''     # finalized: nothing left

@@ -388,9 +388,10 @@ class CartesianStiffnessServoNode:
                 self.t.logger.warning(f'fallback to gravity compensation + joint damping: {reason}',
                                       throttle_duration_sec=1.0)
             elif mode == 'inactive':
-                self.t.logger.info('inactive: holding with gravity compensation + joint damping')
+                self.t.logger.info('inactive: holding with gravity compensation + joint damping',
+                                   throttle_duration_sec=1.0)
             else:
-                self.t.logger.info(f'servoing with {status.algorithm}')
+                self.t.logger.info(f'servoing with {status.algorithm}', throttle_duration_sec=1.0)
             self.publish_diagnostics()
         if self._autostart_pending and mode == 'inactive' and self.lifecycle.state == INACTIVE:
             self._autostart_pending = False       # the first joint state the servo accepted: activate
