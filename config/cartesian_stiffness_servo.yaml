@@ -1,7 +1,8 @@
 # Parameters of node cartesian_stiffness_servo (ROS 2 parameter YAML). SI units.
 # Defaults: Robotics Research K-1607 and the seed-001 dynamic-test gains (sec. 6): translational
 # stiffness 12000 N/m, rotational 1200 Nm/rad, self-motion 2000 Nm/rad / 50 Nm s/rad, zeta 0.7071,
-# the paper's joint velocity gains. See doc/servo_nodes.md for every parameter and its range.
+# the paper's joint velocity gains. Every parameter, its range and unit: msg_docs/parameters/
+# cartesian_stiffness_servo.md (generated from servo/parameters.py, which test_params_servo.py checks this file against).
 cartesian_stiffness_servo:
   ros__parameters:
     arm: k1607                      # read-only: k1607 | panda | a section of arm_config
@@ -16,6 +17,7 @@ cartesian_stiffness_servo:
     diagnostics_rate_hz: 10.0       # read-only
     blend_time: 0.2                 # read-only, s: bumpless algorithm switch
     friction_compensation: true     # read-only: model viscous + Coulomb, never stiction
+    autostart: true                 # read-only: configure at start, activate at the first accepted joint state (lifecycle)
     algorithm: jacobian_transpose   # jacobian_transpose (6) | augmented_jacobian_transpose (7) |
                                     # operational_space (8) | cartesian_damping (9) | dynamic_damping (11) | joint_stiffness (2)
     stiffness: [12000.0, 12000.0, 12000.0, 1200.0, 1200.0, 1200.0]   # N/m x3, Nm/rad x3 (or 36 values)
@@ -23,6 +25,7 @@ cartesian_stiffness_servo:
     damping_ratio: 0.7071
     cartesian_damping: [400.0, 400.0, 400.0, 40.0, 40.0, 40.0]       # N s/m, Nm s/rad (law 9)
     joint_space_damping: 20.0       # 1/s (law 2)
+    damping_update_cycles: 1        # B of law (11) every n cycles
     error_frame: world              # world | tool
     tool: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]        # x y z (m) roll pitch yaw (rad)
     reference: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
@@ -37,3 +40,4 @@ cartesian_stiffness_servo:
     max_future_stamp: 0.01          # s: joint states stamped further ahead of this node's clock are rejected
     position_margin: 0.2            # rad beyond the URDF joint limits -> non-physical -> fallback
     velocity_factor: 3.0            # x the URDF velocity limits -> non-physical -> fallback
+    activation_ramp_s: 0.5          # s: on lifecycle activate the stiffness ramps 0 -> commanded (smoothstep)

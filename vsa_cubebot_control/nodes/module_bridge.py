@@ -25,7 +25,7 @@ stiffness for every joint turned into presets by the datasheet lookup (the paper
 Gravity compensation (on by default, ``gravity_compensation``): the bridge knows the preset it
 commands, so it is the node that shifts each equilibrium by the springs' sag under the arm's
 weight at that preset (:func:`..vsa.gravity_compensation.gravity_compensated_equilibrium`,
-``g(q)`` from :mod:`..arm.gravity` with the ``links.*`` of the arm config). Computed once per plan
+``g(q)`` from :mod:`..arm.gravity` with the ``arm.links.*`` of the arm config). Computed once per plan
 (vectorised over the points), never in the tick.
 
 Faults: a malformed plan (names, lengths, NaN, times), any command of it outside the module limits
@@ -56,7 +56,7 @@ import numpy as np
 
 from ..arm.gravity import gravity_torque
 from ..config_files import load_parameters, share_file
-from ..design_setup import load_chain
+from ..design_setup import load_chain, load_links
 from ..errors import ConfigError, VsaCubebotError
 from ..sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
 from ..transport import QoS, Transport, run_node
@@ -92,8 +92,9 @@ PARAMETERS = (
           range=(1e-3, 3600.0)),
     Param('diagnostics_period_s', 0.5, 'diagnostics period', 's', range=(1e-2, 3600.0), read_only=True),
     Param('vsa_config', '', "module configuration ('' = installed config/vsa_cube.yaml)", read_only=True),
-    Param('arm_config', '', "arm chain ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
-    Param('world_config', '', "links/gravity ('' = installed config/vsa_cube_sim.yaml)", read_only=True),
+    Param('arm_config', '', "arm chain and link masses ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
+    Param('world_config', '', "gravity vector in the arm's base frame ('' = installed config/vsa_cube_sim.yaml)",
+          read_only=True),
     Param('autostart', True, 'configure and activate at start; false: send nothing until ros2 lifecycle set '
           '/module_bridge configure, activate', read_only=True),
 )
@@ -101,8 +102,8 @@ PARAMETERS = (
 
 class ModuleBridge:
     def __init__(self, transport: Transport) -> None:
-        t = self.transport = transport
-        p = declare_table(t, PARAMETERS)
+        tr = self.transport = transport
+        p = declare_table(tr, PARAMETERS)
         self.rate_hz = p['rate_hz']
         if not self.rate_hz > 0:
             raise ConfigError('module_bridge rate_hz', f'{self.rate_hz!r}: must be > 0 Hz')
@@ -127,7 +128,7 @@ class ModuleBridge:
         self._index = {name: k for k, name in enumerate(self.state_names)}
         self._check_fixed(self.fixed)
         self._gravity = None  # (chain, links, params list), loaded on first use
-        self.diag = Diagnostics(t, f'{t.node_name}: playback', period_s=None)
+        self.diag = Diagnostics(tr, f'{tr.node_name}: playback', period_s=None)
         self.diag.set(OK, 'waiting for a preset trajectory')
 
         # plan (raw, as received) and the playable arrays (after override + compensation)
@@ -164,21 +165,21 @@ class ModuleBridge:
         self.rejected_commands = 0                 # interpolated references outside the module limits
         # a measured motor or shaft beyond the motor position limit plus one spring deflection is non-physical
         self._measurement_range = self._position_limits + np.array([s.max_deflection for s in self.specs])
-        self.started_at = t.now()
+        self.started_at = tr.now()
 
-        self.state_pub = t.create_publisher(JointState, JOINT_STATES_TOPIC, QoS.STREAM)
+        self.state_pub = tr.create_publisher(JointState, JOINT_STATES_TOPIC, QoS.STREAM)
         self.driver: ModuleDriver
         if self.mode == 'sim':
-            self.driver = SimModules(self, bool(getattr(t, 'use_sim_time', False)
+            self.driver = SimModules(self, bool(getattr(tr, 'use_sim_time', False)
                                                 or self._param_or('use_sim_time', False)))
         else:
             self.driver = SerialModules(self, self.port, self.baudrate, self.bus_timeout)
-        self.plan_sub = t.create_subscription(JointTrajectory, PLAN_TOPIC, self._on_plan, QoS.PLAN)
-        t.add_on_set_parameters_callback(self._on_set)
+        self.plan_sub = tr.create_subscription(JointTrajectory, PLAN_TOPIC, self._on_plan, QoS.PLAN)
+        tr.add_on_set_parameters_callback(self._on_set)
         self._diag_every = max(1, int(round(self.diag_period * self.rate_hz)))
-        t.create_timer(1.0 / self.rate_hz, self._tick)
-        t.create_timer(1.0, self._slow_check)
-        self.lifecycle = LifecycleInterface(t, {'activate': self._on_activate, 'deactivate': self._on_deactivate},
+        tr.create_timer(1.0 / self.rate_hz, self._tick)
+        tr.create_timer(1.0, self._slow_check)
+        self.lifecycle = LifecycleInterface(tr, {'activate': self._on_activate, 'deactivate': self._on_deactivate},
                                             on_state=lambda _state: self._publish_diagnostics(self.transport.now()))
         if p['autostart']:
             self.lifecycle.trigger('configure')
@@ -235,12 +236,13 @@ class ModuleBridge:
         return True, ''
 
     def _load_gravity(self):
-        """Chain, link inertia and gravity vector of the arm (``arm_config``, ``world_config``)."""
+        """Chain and link inertia of the arm (``arm_config``, real or simulated alike) and the gravity
+        vector in its base frame (``world_config``: how the arm stands in the world)."""
         if self._gravity is None:
             path = self.world_config or str(share_file(CONFIG_FILE))
             world = world_config_from_parameters(load_parameters(path, NODE_NAME), path, Path(path).parent)
-            self._gravity = (load_chain(self.arm_config or None), world.links, world.sim.gravity,
-                             [s.params for s in self.specs])
+            arm = self.arm_config or None
+            self._gravity = (load_chain(arm), load_links(arm), world.sim.gravity, [s.params for s in self.specs])
         return self._gravity
 
     def _playable(self, q: np.ndarray, preset: np.ndarray, fixed: float, gravity: bool):
