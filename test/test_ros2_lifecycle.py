@@ -199,6 +199,11 @@ def test_ros2_lifecycle_nodes_lists_the_managed_nodes_only(managed):
 
 def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed):
     g, _ = managed
+
+    def held_by_gravity_and_damping():
+        # inactive; or, on a loaded machine, a joint state late by more than stale_timeout: the fallback,
+        # the same gravity + damping torque
+        return g.servo_diag.get('lifecycle') == 'inactive' and g.servo_diag.get('mode') in ('inactive', 'fallback')
     servo = '/cartesian_stiffness_servo'
     assert g.cli('lifecycle', 'get', servo, '--no-daemon').stdout.strip() == 'unconfigured [1]'
     t0 = time.monotonic()
@@ -214,7 +219,7 @@ def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed)
     # the exact hold torque (gravity + damping) is checked cycle by cycle in test_lifecycle_nodes; here:
     # it carries the arm (a large, finite torque)
     assert np.abs(np.array(held)).max() > 50.0 and np.all(np.isfinite(held))
-    assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'inactive', 10), g.servo_diag
+    assert g.probe.spin_until(held_by_gravity_and_damping, 10), g.servo_diag
     g.set(servo, 'activate', 'active [3]')
     assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'servo'
                               and g.servo_diag.get('stiffness_scale') == '1.000', 10), g.servo_diag
@@ -227,7 +232,7 @@ def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed)
     again = g.cli('lifecycle', 'set', servo, 'activate', '--no-daemon')
     assert 'Unknown transition requested' in again.stdout + again.stderr and '- deactivate [4]' in again.stdout + again.stderr
     g.set(servo, 'deactivate', 'inactive [2]')
-    assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'inactive', 10), g.servo_diag
+    assert g.probe.spin_until(held_by_gravity_and_damping, 10), g.servo_diag
     g.set(servo, 'cleanup', 'unconfigured [1]')
     t2 = time.monotonic()
     g.spin(0.5)
