@@ -115,6 +115,7 @@ class CartesianStiffnessServoNode:
         self.servo.hold()                                      # nothing but gravity + damping until activated
         for name in CORE_PARAMETERS:
             self._apply(name, values[name])
+        transport.logger.info(f'servo cycle: {self.servo.kernel}')   # compiled / python (servo/kernel.py)
         self._lock = threading.Lock()
         transport.add_on_set_parameters_callback(self._on_set_parameters)
 
