@@ -509,7 +509,8 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if self._compiled is not None:
+        if self._compiled is not None and self.active and self._ramp is None and self.p_d is not None:
+            # (held, or an activation ramping the stiffness: the Python path below, which has both)
             tau = self._compiled.step(q, qdot, t, state_time, received_time)
             if tau is not None:
                 return tau
