@@ -17,6 +17,7 @@ cartesian_stiffness_servo:
     diagnostics_rate_hz: 10.0       # read-only
     blend_time: 0.2                 # read-only, s: bumpless algorithm switch
     friction_compensation: true     # read-only: model viscous + Coulomb, never stiction
+    autostart: true                 # read-only: configure at start, activate at the first accepted joint state (lifecycle)
     algorithm: jacobian_transpose   # jacobian_transpose (6) | augmented_jacobian_transpose (7) |
                                     # operational_space (8) | cartesian_damping (9) | dynamic_damping (11) | joint_stiffness (2)
     stiffness: [12000.0, 12000.0, 12000.0, 1200.0, 1200.0, 1200.0]   # N/m x3, Nm/rad x3 (or 36 values)
@@ -54,3 +55,4 @@ cartesian_stiffness_servo:
     joint_limit_stiffness: [0.0]    # Nm/rad inside the margin; e.g. [1000.0, 1000.0, 500.0, 500.0, 200.0, 200.0, 100.0]
     joint_limit_damping: [0.0]      # Nm s/rad
     cap_torque_at_effort_limit: true   # torque_limit capped at the URDF effort limits
+    activation_ramp_s: 0.5          # s: on lifecycle activate the stiffness ramps 0 -> commanded (smoothstep)

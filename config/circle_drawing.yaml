@@ -44,6 +44,7 @@ module_bridge:
     vsa_config: ''
     arm_config: ''                   # chain and link masses ('' = config/vsa_cubebot_arm.yaml)
     world_config: ''                 # gravity vector for the compensation ('' = config/vsa_cube_sim.yaml)
+    autostart: true                  # lifecycle: configure + activate at start (false: ros2 lifecycle set)
 
 vsa_cube_sim:
   ros__parameters:

@@ -43,6 +43,10 @@ COMMANDED_WRENCH = '/cartesian_stiffness_servo/commanded_wrench'
 FT_WRENCH = '/ft_sensor/wrench'
 SERVO_MARKERS = '/servo_markers/markers'
 
+# ---- managed nodes: rcl_lifecycle's ``~/transition_event`` (transport/lifecycle_services.py publishes it)
+SERVO_TRANSITION_EVENT = '/cartesian_stiffness_servo/transition_event'
+BRIDGE_TRANSITION_EVENT = '/module_bridge/transition_event'
+
 #: Topic -> QoS of the contract (msg_docs/<topic>.md); other topics: QoS.STREAM.
 CONTRACT_QOS: Dict[str, QoS] = {
     DESIRED_PATH: QoS.PLAN, EQUILIBRIUM_TRAJECTORY: QoS.PLAN,

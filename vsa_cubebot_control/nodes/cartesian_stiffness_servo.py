@@ -37,6 +37,14 @@ command_filter.py, null_space.py, joint_limits.py): target and stiffness changes
 first-order filter + rate limit (``target_*``, ``stiffness_*`` parameters), a dynamically consistent
 null-space spring toward ``null_space_rest``, a repulsive torque within ``joint_limit_margin`` of the
 URDF position limits.
+Lifecycle (a managed node, :mod:`..transport.lifecycle_services`: ``~/change_state``,
+``~/get_state``, ... and ``~/transition_event``, so ``ros2 lifecycle set /cartesian_stiffness_servo
+activate`` works on both transports): unconfigured / finalized -> no torque command at all;
+inactive -> gravity compensation + joint damping only (the core's ``hold``); ``activate`` ->
+the target becomes the current pose and the stiffness ramps up over ``activation_ramp_s``
+(smoothstep), blended from the hold torque (``activate`` fails, back to inactive, without a fresh
+valid joint state); ``deactivate`` -> hold again. ``autostart`` (default true: the demo and the
+launch files behave as before) configures at start and activates at the first valid joint state.
 """
 
 import math
@@ -52,6 +60,8 @@ from ..arm_setup import load_arm
 from ..servo.parameters import PARAMETERS
 from ..servo.servo import CartesianStiffnessServo, JointStateMapper
 from ..transport import QoS, SetParametersResult, Transport, run_node
+from ..transport.lifecycle import INACTIVE
+from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.parameter_table import declare_table
 from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayLayout, Point,
                                   Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped)
@@ -103,10 +113,12 @@ class CartesianStiffnessServoNode:
         diag_rate = values['diagnostics_rate_hz']
         blend = values['blend_time']
         friction = values['friction_compensation']
+        autostart = values['autostart']
 
         # an invalid start value raises InputError; run_node logs it and exits with status 2
         self.servo = CartesianStiffnessServo(robot, friction=setup.compensation if friction else None,
                                              blend_time=blend, fallback_damping=setup.joint_damping)
+        self.servo.hold()                                      # nothing but gravity + damping until activated
         for name in CORE_PARAMETERS:
             self._apply(name, values[name])
         transport.logger.info(f'servo cycle: {self.servo.kernel}')   # compiled / python (servo/kernel.py)
@@ -152,7 +164,55 @@ class CartesianStiffnessServoNode:
         transport.create_timer(watchdog, self._on_timer)
         self._diagnostics_due = False
         transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
+        self._commanding = False    # configured (inactive or active): torque commands go out
+        self.lifecycle = LifecycleInterface(transport, {
+            'configure': self._on_configure, 'activate': self._on_activate, 'deactivate': self._on_deactivate,
+            'cleanup': self._on_cleanup, 'shutdown': self._on_cleanup, 'error': self._on_cleanup},
+            on_state=lambda _state: self.publish_diagnostics())
+        self._autostart_pending = bool(autostart)
+        if autostart:
+            self.lifecycle.trigger('configure')
         freeze_startup_objects()    # no multi-ms full GC pauses in the 1 kHz loop
+
+    # ------------------------------------------------------------ lifecycle
+    def _on_configure(self, _previous: int) -> bool:
+        with self._lock:
+            self.servo.hold()
+        self._commanding = True
+        return True
+
+    def _activation_problem(self) -> str:
+        """Why the servo cannot take the current pose as its target now ('' if it can)."""
+        if self._q is None:
+            return 'no joint state received yet on /joint_states'
+        age = time.monotonic() - self._last_state_mono
+        if age > self._stale_timeout:
+            return f'the last joint state arrived {age:.3f} s ago (stale_timeout {self._stale_timeout:g} s)'
+        if self.servo.status.mode == 'fallback':
+            return self.servo.status.reason
+        return ''
+
+    def _on_activate(self, _previous: int) -> bool:
+        problem = self._activation_problem()
+        if problem:
+            self.t.logger.error(f'activate refused: {problem}')
+            return False
+        with self._lock:
+            self.servo.activate()
+        return True
+
+    def _on_deactivate(self, _previous: int) -> bool:
+        with self._lock:
+            self.servo.hold()
+        return True
+
+    def _on_cleanup(self, _previous: int) -> bool:
+        """cleanup, shutdown and error processing: stop commanding (no torque at all)."""
+        self._commanding = False
+        self._autostart_pending = False
+        with self._lock:
+            self.servo.hold()
+        return True
 
     # ------------------------------------------------------------ parameters
     def _apply(self, name: str, value: Any) -> None:
@@ -257,6 +317,8 @@ class CartesianStiffnessServoNode:
             self.publish_diagnostics()
 
     def _cycle(self) -> None:
+        if not self._commanding:                  # unconfigured / finalized: no torque command at all
+            return
         t0 = time.perf_counter()
         now = self.t.now()
         with self._lock:
@@ -274,16 +336,22 @@ class CartesianStiffnessServoNode:
         self.cycles += 1
         self.clamped_cycles += clamped
         self.saturated_cycles += saturated
-        if mode != 'servo':
+        if mode == 'fallback':
             self.fallback_cycles += 1
         if mode != self._mode:
             self._mode = mode
             if mode == 'fallback':
                 self.t.logger.warning(f'fallback to gravity compensation + joint damping: {reason}',
                                       throttle_duration_sec=1.0)
+            elif mode == 'inactive':
+                self.t.logger.info('inactive: holding with gravity compensation + joint damping',
+                                   throttle_duration_sec=1.0)
             else:
-                self.t.logger.info(f'servoing with {status.algorithm}')
+                self.t.logger.info(f'servoing with {status.algorithm}', throttle_duration_sec=1.0)
             self.publish_diagnostics()
+        if self._autostart_pending and mode == 'inactive' and self.lifecycle.state == INACTIVE:
+            self._autostart_pending = False       # the first joint state the servo accepted: activate
+            self.lifecycle.trigger('activate')
         if self.cycles % self.publish_divider == 0:
             self._publish_feedback(mode == 'servo')
         if self._diagnostics_due:
@@ -307,15 +375,21 @@ class CartesianStiffnessServoNode:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""
         self._diagnostics_due = False
         st = self.servo.status
-        if self._q is None:
+        lifecycle = self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured'
+        if not self._commanding:
+            level, message = WARN, f'{lifecycle}: no torque commands (ros2 lifecycle set ... configure)'
+        elif self._q is None:
             level, message = WARN, 'waiting for joint states on /joint_states'
+        elif st.mode == 'inactive' or lifecycle == 'inactive':
+            level, message = OK, 'inactive: holding with gravity compensation + joint damping'
         elif st.mode == 'fallback':
             level, message = WARN, f'fallback (gravity compensation + joint damping): {st.reason}'
         elif st.mode == 'servo':
             level, message = OK, f'servoing ({st.algorithm})'
         else:
             level, message = ERROR, f'unexpected mode {st.mode}'
-        values = [('mode', 'waiting' if self._q is None else st.mode), ('reason', st.reason),
+        values = [('mode', 'waiting' if self._q is None else st.mode), ('lifecycle', lifecycle),
+                  ('stiffness_scale', f'{self.servo.stiffness_scale:.3f}'), ('reason', st.reason),
                   ('algorithm', st.algorithm), ('blending', st.blending), ('error_clamped', st.error_clamped),
                   ('saturated_joints', ' '.join(j for j, s in zip(self.joints, st.saturated) if s)),
                   ('rate_limited_joints', ' '.join(j for j, s in zip(self.joints, st.rate_limited) if s)),

@@ -38,6 +38,13 @@ until a plan publisher is back. Every reference is range-checked again before it
 if outside, never sent (the last safe one is repeated, ``rejected_commands``). Numeric parameters
 are range-checked (the ranges of :data:`PARAMETERS`) at start-up and on every change. The serial path clamps references to the firmware position limit
 (WARN). Nothing allocates in the tick beyond the outgoing message.
+
+Lifecycle (a managed node, :mod:`..transport.lifecycle_services`; ``ros2 lifecycle set
+/module_bridge deactivate`` works on both transports): unconfigured / finalized -> no command to
+the modules; inactive -> the playback stands still and the last reference sent is repeated
+(nothing is sent if none was ever sent); ``activate`` -> the playback resumes from where it stood
+(phase 0 the first time), so the reference continues without a jump. ``autostart`` (default true:
+the demo and the launch files behave as before) configures and activates at start.
 """
 
 import sys
@@ -53,6 +60,8 @@ from ..design_setup import load_chain, load_links
 from ..errors import ConfigError, VsaCubebotError
 from ..sim.world import CONFIG_FILE, NODE_NAME, world_config_from_parameters
 from ..transport import QoS, Transport, run_node
+from ..transport.lifecycle import ACTIVE, INACTIVE
+from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.messages import JointState, JointTrajectory
 from ..transport.parameter_table import Param, declare_table
 from ..vsa.gravity_compensation import gravity_compensated_equilibrium
@@ -86,6 +95,8 @@ PARAMETERS = (
     Param('arm_config', '', "arm chain and link masses ('' = installed config/vsa_cubebot_arm.yaml)", read_only=True),
     Param('world_config', '', "gravity vector in the arm's base frame ('' = installed config/vsa_cube_sim.yaml)",
           read_only=True),
+    Param('autostart', True, 'configure and activate at start; false: send nothing until ros2 lifecycle set '
+          '/module_bridge configure, activate', read_only=True),
 )
 
 
@@ -132,6 +143,7 @@ class ModuleBridge:
         self.holding = False
         self.hold_reason = ''
         self.held_phase = 0.0
+        self.paused = True                         # not active (lifecycle): the playback stands at held_phase
         self.plans = 0
         self.ticks = 0
         self._tick_wall: List[float] = []
@@ -167,6 +179,24 @@ class ModuleBridge:
         self._diag_every = max(1, int(round(self.diag_period * self.rate_hz)))
         tr.create_timer(1.0 / self.rate_hz, self._tick)
         tr.create_timer(1.0, self._slow_check)
+        self.lifecycle = LifecycleInterface(tr, {'activate': self._on_activate, 'deactivate': self._on_deactivate},
+                                            on_state=lambda _state: self._publish_diagnostics(self.transport.now()))
+        if p['autostart']:
+            self.lifecycle.trigger('configure')
+            self.lifecycle.trigger('activate')
+
+    # ------------------------------------------------------------------ lifecycle
+    def _on_activate(self, _previous: int) -> bool:
+        """Play again from the phase the playback stood at (0 before the first activation)."""
+        self.play_start = self.transport.now() - self.held_phase
+        self.paused = False
+        return True
+
+    def _on_deactivate(self, _previous: int) -> bool:
+        """Stop the playback where it is; the tick keeps repeating the last reference sent."""
+        self.held_phase = self._phase(self.transport.now())
+        self.paused = True
+        return True
 
     # ------------------------------------------------------------------ configuration
     def _param_or(self, name: str, default: Any) -> Any:
@@ -176,7 +206,7 @@ class ModuleBridge:
             return default
 
     def _on_clock(self, _msg) -> None:
-        if self.eq is not None and not np.any(np.isfinite(self.last_seen)):
+        if self.eq is not None and not np.any(np.isfinite(self.last_seen)) and self.lifecycle.state == ACTIVE:
             self._send()
 
     def _check_fixed(self, value: float) -> None:
@@ -305,7 +335,7 @@ class ModuleBridge:
 
     # ------------------------------------------------------------------ playing
     def _phase(self, now: float) -> float:
-        if self.holding:
+        if self.holding or self.paused:
             return self.held_phase
         return now - self.play_start
 
@@ -321,12 +351,15 @@ class ModuleBridge:
     def _tick(self) -> None:
         if self.eq is None:
             return
+        state = self.lifecycle.state
+        if state != ACTIVE and not (state == INACTIVE and self._sent_any):
+            return          # unconfigured / finalized, or inactive before any reference: the modules are not moved
         self.ticks += 1
         self._tick_wall.append(time.monotonic())
         if len(self._tick_wall) > 400:
             del self._tick_wall[:200]
         now = self.transport.now()
-        if not self.holding or not self._sent_any:
+        if state == ACTIVE and (not self.holding or not self._sent_any):
             self._reference(self._phase(now))
         self._send()
         self.driver.after_send()
@@ -400,6 +433,7 @@ class ModuleBridge:
         return {'plans': self.plans, 'ticks': self.ticks, 'rate_hz_target': self.rate_hz,
                 'rate_hz_achieved_wall': rate, 'fixed_stiffness_nm_per_rad': self.fixed,
                 'gravity_compensation': self.gravity_on, 'holding': self.holding,
+                'lifecycle': self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured',
                 'modules': self.mode, 'reference': self._ref.tolist(), 'clamped_references': self.clamped_refs,
                 'rejected_commands': self.rejected_commands, 'rejected_inputs': self.diag.rejected,
                 'rejected_measurements': int(sum(self.bad_measurements))}
@@ -413,6 +447,12 @@ class ModuleBridge:
         level = WARN if self.holding else OK
         message = (f'HOLD at last safe reference: {self.hold_reason}' if self.holding
                    else f'playing plan {self.plans}')
+        lifecycle = self.lifecycle.label if hasattr(self, 'lifecycle') else 'unconfigured'
+        if lifecycle == 'inactive':
+            message = ('inactive: holding the last reference sent' if self._sent_any
+                       else 'inactive: not moving the modules (no reference sent yet)')
+        elif lifecycle != 'active':
+            level, message = WARN, f'{lifecycle}: not commanding the modules'
         if self.clamped_refs and not self.holding:
             level, message = WARN, f'{message}; {self.clamped_refs} references clamped to the position limit'
         self.diag.status = diagnostic_status(level, self.diag.name, message, '', self._diag_values())

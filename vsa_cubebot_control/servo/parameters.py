@@ -44,6 +44,8 @@ PARAMETERS = ParameterTable('cartesian_stiffness_servo', (
           's', range=(0.0, 3600.0), exclusive_min=True, read_only=True),
     Param('friction_compensation', True, 'add the model viscous + Coulomb friction torque (never stiction, '
           'as in the paper)', read_only=True),
+    Param('autostart', True, 'lifecycle: configure at start and activate at the first joint state the servo accepts; '
+          'false: unconfigured (no torque) until ros2 lifecycle set', read_only=True),
     # ---- changeable at run time (each one the core's: CartesianStiffnessServo.set_parameter)
     Param('algorithm', 'jacobian_transpose', 'control law: jacobian_transpose (6), augmented_jacobian_transpose '
           '(7), operational_space (8), cartesian_damping (9), dynamic_damping (11), joint_stiffness (2); or the '
@@ -119,4 +121,6 @@ PARAMETERS = ParameterTable('cartesian_stiffness_servo', (
           'one per joint', 'Nm s/rad', range=(0.0, MAX_GAIN)),
     Param('cap_torque_at_effort_limit', True, 'torque_limit is capped at the URDF effort limits (the core '
           'alone: off)'),
+    Param('activation_ramp_s', 0.5, 'lifecycle activate: the stiffness ramps from 0 to the commanded one over '
+          'this time (smoothstep; 0 = at once)', 's', range=(0.0, 60.0)),
 ))
