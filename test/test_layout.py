@@ -419,9 +419,6 @@ def test_readme_layout_table_matches():
 
 # ---------------------------------------------------------------- topic names: one source
 
-#: Files still naming topics in literals: being edited on the lifecycle, smoothing and hot-path
-#: branches; their names move to topics.py when those land.
-TOPIC_LITERALS_PENDING = {'nodes/module_bridge.py', 'nodes/cartesian_stiffness_servo.py'}
 #: ROS 2 conventions that the layers below topics.py implement themselves (bags' replay publishes
 #: /clock, the transports follow it for use_sim_time, the recorder skips /rosout ...).
 ROS_CONVENTIONS_BELOW_TOPICS = {('bags', '/clock'), ('transport', '/clock')}
@@ -457,7 +454,7 @@ def topic_literal_offenders(pkg: Path, names, pending=frozenset(), conventions=f
 
 def test_topic_names_are_written_in_topics_py_only():
     """A topic of the contract is named once, in topics.py; everyone else imports the name."""
-    offenders = topic_literal_offenders(PKG, _contract_topics(), TOPIC_LITERALS_PENDING, ROS_CONVENTIONS_BELOW_TOPICS)
+    offenders = topic_literal_offenders(PKG, _contract_topics(), conventions=ROS_CONVENTIONS_BELOW_TOPICS)
     assert not offenders, offenders
 
 

@@ -69,6 +69,7 @@ from ._diagnostics import ERROR, OK, WARN, single_status_array
 from ._effort_commands import command_dimension, command_label
 from ._realtime import freeze_startup_objects
 from ._stamps import stamp_ns, time_msg
+from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
 #: Joint-state reader QoS: stream QoS (reliable, volatile) with reader depth 1 (matches any stream writer).
@@ -151,9 +152,9 @@ class CartesianStiffnessServoNode:
         self.cmd_pub = transport.create_publisher(Float64MultiArray, f'/{controller}/commands', QoS.COMMAND)
         self.wrench_pub = transport.create_publisher(WrenchStamped, '~/commanded_wrench', QoS.STREAM)
         self.pose_pub = transport.create_publisher(PoseStamped, '~/current_pose', QoS.STREAM)
-        self.diag_pub = transport.create_publisher(DiagnosticArray, '/diagnostics', QoS.STREAM)
+        self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         # reader depth 1: a backlog of joint states is skipped, the servo always uses the newest
-        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, LATEST)
+        transport.create_subscription(JointState, JOINT_STATES, self._on_joint_state, LATEST)
         transport.create_subscription(PoseStamped, '~/target_pose', self._on_target, QoS.COMMAND)
         transport.create_subscription(Float64MultiArray, '~/target_stiffness', self._on_stiffness, QoS.COMMAND)
         self.period = 1.0 / rate

@@ -72,9 +72,8 @@ from ._diagnostics import ERROR, OK, WARN, Diagnostics, diagnostic_status
 from ._module_drivers import ModuleDriver, SerialModules, SimModules
 from ._joint_names import module_state_names, preset_names, shaft_names
 from ._trajectory_msgs import joint_state_msg, parse_trajectory
+from ..topics import JOINT_STATES, PRESET_TRAJECTORY
 
-PLAN_TOPIC = '/circle/preset_trajectory'
-JOINT_STATES_TOPIC = '/joint_states'
 #: The bridge's parameters (the one source: declared from here; config/circle_drawing.yaml agrees, tested).
 PARAMETERS = (
     Param('rate_hz', 200.0, 'command rate', 'Hz', range=(1.0, 10000.0), read_only=True),
@@ -167,14 +166,14 @@ class ModuleBridge:
         self._measurement_range = self._position_limits + np.array([s.max_deflection for s in self.specs])
         self.started_at = tr.now()
 
-        self.state_pub = tr.create_publisher(JointState, JOINT_STATES_TOPIC, QoS.STREAM)
+        self.state_pub = tr.create_publisher(JointState, JOINT_STATES, QoS.STREAM)
         self.driver: ModuleDriver
         if self.mode == 'sim':
             self.driver = SimModules(self, bool(getattr(tr, 'use_sim_time', False)
                                                 or self._param_or('use_sim_time', False)))
         else:
             self.driver = SerialModules(self, self.port, self.baudrate, self.bus_timeout)
-        self.plan_sub = tr.create_subscription(JointTrajectory, PLAN_TOPIC, self._on_plan, QoS.PLAN)
+        self.plan_sub = tr.create_subscription(JointTrajectory, PRESET_TRAJECTORY, self._on_plan, QoS.PLAN)
         tr.add_on_set_parameters_callback(self._on_set)
         self._diag_every = max(1, int(round(self.diag_period * self.rate_hz)))
         tr.create_timer(1.0 / self.rate_hz, self._tick)
@@ -415,7 +414,7 @@ class ModuleBridge:
         if publishers == 0 and not self.holding:
             self.held_phase = self._phase(self.transport.now())
             self.holding = True
-            self.hold_reason = 'input lost: no publisher of ' + PLAN_TOPIC
+            self.hold_reason = 'input lost: no publisher of ' + PRESET_TRAJECTORY
             self.transport.logger.warning(f'holding the modules at the last reference sent ({self.hold_reason})')
             self.diag.set(WARN, f'HOLD at last safe reference: {self.hold_reason}', self._diag_values())
             self._publish_diagnostics(self.transport.now())
