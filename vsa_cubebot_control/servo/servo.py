@@ -730,18 +730,7 @@ class CartesianStiffnessServo:
         out = self._raw
         out[:] = raw
         self._add_posture(out, cycle, False)
-        if self._switch_pending:
-            self._blend_offset = self._last_raw - out
-            self._blend_start = t
-            self._switch_pending = False
-        if self._blend_offset is not None:
-            s = (t - self._blend_start) / self.blend_time
-            if s >= 1.0 or s < 0:
-                self._blend_offset = None
-            else:
-                out += (1.0 - s) * self._blend_offset
-        self.status.blending = self._blend_offset is not None
-        return out
+        return self._blend(out, t)
 
     def _add_posture(self, out: np.ndarray, cycle: Cycle, fast: bool) -> None:
         """Add the null-space stiffness and the joint-limit torques (when on) to ``out`` in place."""
@@ -838,8 +827,12 @@ class CartesianStiffnessServo:
     def _blend_fast(self, out: list, t: float) -> np.ndarray:
         raw = np.array(out)
         self._add_posture(raw, self._cycle, True)
+        return self._blend(raw, t)
+
+    def _blend(self, out: np.ndarray, t: float) -> np.ndarray:
+        """Fade in a law switch or re-entry (in place): ``out`` + (1 - s) x the jump, s over ``blend_time``."""
         if self._switch_pending:
-            self._blend_offset = self._last_raw - raw
+            self._blend_offset = self._last_raw - out
             self._blend_start = t
             self._switch_pending = False
         if self._blend_offset is not None:
@@ -847,9 +840,9 @@ class CartesianStiffnessServo:
             if s >= 1.0 or s < 0:
                 self._blend_offset = None
             else:
-                raw += (1.0 - s) * self._blend_offset
+                out += (1.0 - s) * self._blend_offset
         self.status.blending = self._blend_offset is not None
-        return raw
+        return out
 
     def _limit_fast(self, raw: np.ndarray, t: float) -> np.ndarray:
         """:meth:`_limit` (rate limit, torque limit, non-finite -> 0) in plain floats per joint."""
