@@ -297,7 +297,11 @@ def _fixture_srv_dir():
 def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
     from vsa_cubebot_control.transport import services
     srv_dir = _fixture_srv_dir()
-    for ros_type in services.all_service_types():
+    # the player's services only: other packages' mirrors (lifecycle_msgs ...) are checked by their own tests
+    mirrored = [t for t in services.all_service_types() if t.startswith('rosbag2_interfaces/')]
+    assert {t.split('/')[-1] for t in mirrored} >= {'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate',
+                                                     'IsPaused', 'GetRate', 'Seek'}, mirrored
+    for ros_type in mirrored:
         name = ros_type.split('/')[-1]
         hashes = {h['type_name']: h['hash_string']
                   for h in json.loads((srv_dir / f'{name}.json').read_text())['type_hashes']}
