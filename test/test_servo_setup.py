@@ -139,7 +139,8 @@ def test_node_default_rate_limit_is_finite(node):
 
 def test_node_rejects_bad_target_poses_and_keeps_the_last_one(node, k1607):
     q = k1607.configurations['figure3']
-    _state(node, q)
+    _state(node, q)          # autostart: the first accepted state is held, and activates the servo ...
+    _state(node, q)          # ... whose target is the pose of the next one
     p_d = node.servo.p_d.copy()
     for msg in (_pose(math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), _pose(0.5, 0.0, 0.5, 0.0, 0.0, 0.0, 2.0),
                 _pose(0.5, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0), _pose(0.5, 0.0, 0.5, 0.0, 0.0, 0.0, 1.0, frame='moon')):
@@ -263,8 +264,9 @@ def test_servo_node_runs_a_six_dof_urdf_from_arm_config(tmp_path):
         node = CartesianStiffnessServoNode(tr)
         sent = []
         node.cmd_pub.publish = lambda m: sent.append(list(m.data))
-        _state(node, setup.configurations['home'], np.full(6, 0.01))
-        assert len(sent) == 1 and len(sent[0]) == 6 and np.all(np.isfinite(sent[0]))
+        for _ in range(2):                                          # autostart: hold, activate, servo
+            _state(node, setup.configurations['home'], np.full(6, 0.01))
+        assert len(sent) == 2 and all(len(s) == 6 and np.all(np.isfinite(s)) for s in sent)
         assert node.servo.status.mode == 'servo' and tr.get_parameter('torque_rate_limit') == 500.0
     finally:
         tr.shutdown()
