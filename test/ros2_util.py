@@ -7,15 +7,19 @@ use ``requires_ros2`` / ``requires_rclpy`` and are skipped, with the reason, whe
 
 import importlib.util
 import os
+import random
+import re
 import shutil
 import subprocess
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
-from proc_util import REPO, make_env
+from proc_util import REPO, make_env, stop_together
 
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 
@@ -39,6 +43,30 @@ requires_ros2 = pytest.mark.skipif(bool(ROS2_CLI_MISSING or RCLPY_MISSING),
 requires_rclpy = pytest.mark.skipif(bool(RCLPY_MISSING), reason=RCLPY_MISSING)
 
 
+_DOMAINS_GIVEN = set()
+_DOMAINS_LOCK = threading.Lock()
+
+
+def fresh_domain(low: int = 1, high: int = 200) -> int:
+    """A random ROS_DOMAIN_ID in [low, high] that no earlier call of this session returned (graphs that
+    run side by side must not share one; other engineers' runs on the machine pick theirs at random)."""
+    with _DOMAINS_LOCK:
+        free = [d for d in range(low, high + 1) if d not in _DOMAINS_GIVEN] or list(range(low, high + 1))
+        domain = random.SystemRandom().choice(free)
+        _DOMAINS_GIVEN.add(domain)
+        return domain
+
+
+#: what rmw_cyclonedds (or rcl/rclpy) prints when something on the wire is off
+RMW_COMPLAINT = re.compile(r'\[(WARN|ERROR)\][^\n]*\[rmw_cyclonedds_cpp\]|Failed to parse type hash|USER_DATA')
+
+
+def assert_no_rmw_warnings(stderr: str, what: str) -> None:
+    """Fail on any rmw_cyclonedds warning / error line (issue 11: a test must fail on any such warning)."""
+    bad = [line for line in stderr.splitlines() if RMW_COMPLAINT.search(line)]
+    assert not bad, f'{what}: rmw complained {len(bad)} time(s), first: {bad[0]}'
+
+
 def ros2_env(domain: int) -> dict:
     """Child environment for a ros2 CLI call or an rclpy node on the test's domain (loopback only)."""
     env = make_env(domain)
@@ -55,6 +83,88 @@ def ros2(*args, domain: int, timeout: float = 30.0, check: bool = True) -> subpr
         raise AssertionError(f'ros2 {" ".join(map(str, args))} exited {res.returncode}:\n'
                              f'{res.stdout[-2000:]}\n{res.stderr[-2000:]}')
     return res
+
+
+class Ros2Call:
+    """``ros2 ARGS`` started in the background (its output read by a thread): :meth:`done`,
+    :meth:`result` (a text CompletedProcess, rmw warnings checked), :meth:`kill`."""
+
+    def __init__(self, *args, domain: int) -> None:
+        self.args = ['ros2', *map(str, args)]
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     stdin=subprocess.DEVNULL, env=ros2_env(domain))
+        self._out = ('', '')
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        self._out = self.proc.communicate()
+
+    def done(self) -> bool:
+        return not self._reader.is_alive()
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self._reader.join(30)
+
+    def result(self, timeout: float = 60.0, check: bool = True) -> subprocess.CompletedProcess:
+        self._reader.join(timeout)
+        if self._reader.is_alive():
+            self.kill()
+            raise AssertionError(f'{" ".join(self.args)}: no exit within {timeout} s: {self._out[1][-1000:]}')
+        res = subprocess.CompletedProcess(self.args, self.proc.returncode, *self._out)
+        assert_no_rmw_warnings(res.stderr, ' '.join(self.args))
+        if check and res.returncode != 0:
+            raise AssertionError(f'{" ".join(self.args)} exited {res.returncode}:\n{res.stdout[-2000:]}\n'
+                                 f'{res.stderr[-2000:]}')
+        return res
+
+
+def on_each(items: dict, check) -> dict:
+    """``check(item)`` for every value of ``items`` side by side (threads: each one mostly waits for
+    processes and discovery); ``{key: result}``. A failure is raised naming its key, after all ended."""
+    with ThreadPoolExecutor(len(items)) as pool:
+        futures = {key: pool.submit(check, item) for key, item in items.items()}
+    out = {}
+    for key, future in futures.items():
+        exc = future.exception()
+        if exc is not None:
+            raise AssertionError(f'[{key}] {type(exc).__name__}: {exc}') from exc
+        out[key] = future.result()
+    return out
+
+
+class NodeGroup:
+    """Nodes of this package as processes on one domain (``python -m vsa_cubebot_control.nodes.NAME
+    --transport BACKEND ARGS``); ``nodes``: {name: ARGS} (or {name: (BACKEND, ARGS)} to override
+    ``backend`` for that node). :meth:`close` stops them together; :meth:`assert_clean` checks
+    that each exited 0 on SIGINT without a traceback."""
+
+    def __init__(self, backend: str, nodes: dict, domain: int = 0) -> None:
+        self.backend = backend
+        self.domain = domain or fresh_domain()
+        self.env = ros2_env(self.domain)
+        self.procs = {}
+        for name, spec in nodes.items():
+            node_backend, args = spec if isinstance(spec, tuple) else (backend, spec)
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, '-m', f'vsa_cubebot_control.nodes.{name}', '--transport', node_backend, *args],
+                env=self.env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+    def check_alive(self) -> None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                raise AssertionError(f'{name} ({self.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
+
+    def close(self, timeout: float = 60.0) -> dict:
+        """SIGINT to every node at once, then wait; ``{name: (returncode, stdout, stderr)}``."""
+        return stop_together(self.procs, timeout=timeout)
+
+    def assert_clean(self, outputs: dict) -> None:
+        for name, (code, _out, err) in outputs.items():
+            assert code == 0, f'{name} ({self.backend}) exited {code} on SIGINT: {err[-1500:]}'
+            assert 'Traceback' not in err, f'{name} ({self.backend}): {err[-2000:]}'
 
 
 class RclpyObserver:

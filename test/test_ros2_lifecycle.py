@@ -1,27 +1,27 @@
 """``ros2 lifecycle`` (real ros2cli on rmw_cyclonedds_cpp) against our managed nodes, on both backends.
 
-cartesian_stiffness_servo (with torque_arm_sim) and module_bridge run as separate processes with
-``autostart:=false``; ``ros2 lifecycle nodes / get / list / set`` drive them through every
-primary state while a dds probe records the servo's torque commands and the
-``~/transition_event`` topic. Every CLI call fails on any rmw warning in its stderr. A real
-rclpy ``LifecycleNode`` is the reference for the state and transition tables and the endpoint
-types, and the lifecycle_msgs mirrors are compared with ``ros2 interface show`` and with the
-installed type hashes.
+cartesian_stiffness_servo and module_bridge run as separate processes with ``autostart:=false``
+on the backend under test (torque_arm_sim feeds the servo joint states, on dds for both: its
+backend is not what is tested here, and on rclpy its 1 kHz timer takes half a core);
+``ros2 lifecycle nodes / get / list / set`` drive them through every primary state while dds
+probes record the servo's torque commands and both nodes' ``~/transition_event`` topics. Both
+backends' graphs, and the servo's and the bridge's transitions, run side by side (each CLI call
+mostly waits for discovery); the tests check what each run saw. Every CLI call fails on any rmw
+warning in its stderr. A real rclpy ``LifecycleNode`` is the reference for the state and
+transition tables and the endpoint types, and the lifecycle_msgs mirrors are compared with
+``ros2 interface show`` and with the installed type hashes.
 """
 
 import json
-import random
-import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
-from proc_util import stop
-from ros2_util import RCLPY_MISSING, requires_ros2, ros2, ros2_env
-from test_ros2_cli import assert_no_rmw_warnings
+from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2, ros2_env
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -84,7 +84,7 @@ print(json.dumps({'states': [list(s) for s in sm.available_states], 'graph': [li
 def test_state_machine_tables_equal_rclpy_lifecycle_node():
     from vsa_cubebot_control.transport import lifecycle as lc
     res = subprocess.run([sys.executable, '-c', RCLPY_REFERENCE], capture_output=True, text=True, timeout=120,
-                         env=ros2_env(random.SystemRandom().randint(1, 200)))
+                         env=ros2_env(fresh_domain()))
     assert res.returncode == 0, res.stderr[-2000:]
     ref = json.loads(res.stdout.strip().splitlines()[-1])
     assert ref['states'] == [[k, v] for k, v in lc.STATE_LABELS.items()]
@@ -99,157 +99,247 @@ def test_state_machine_tables_equal_rclpy_lifecycle_node():
             machine.trigger(label=label)
 
 
-class Managed:
-    """torque_arm_sim + cartesian_stiffness_servo + module_bridge (autostart off) on one backend."""
+SERVO, BRIDGE = '/cartesian_stiffness_servo', '/module_bridge'
+#: a ``ros2 lifecycle set`` whose node took the transition gets this long for its reply afterwards:
+#: rmw_cyclonedds drops a reply when the client's reply reader has not matched within 100 ms
+#: (rmw_send_response), and ros2cli then waits for ever; on a loaded machine that happens to the
+#: rclpy node's replies. The transition itself is then shown by the node's transition_event.
+REPLY_GRACE_S = 15.0
+#: ... and one with no transition at all within this long is tried once more (a lost reply to its
+#: get_available_transitions request, which comes first)
+NO_TRANSITION_S = 60.0
 
-    def __init__(self, backend: str):
+
+def managed_nodes() -> dict:
+    # the sim brakes until the first command; a generous command timeout keeps a loaded machine's
+    # hiccups from dropping the arm between commands; joint states and commands at 100 Hz (the
+    # lifecycle does not depend on the rate) leave the CLI calls CPU on 2 shared cores
+    return {'torque_arm_sim': ('dds', ['--ros-args', '-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=100.0']),
+            'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
+                                          '-p', 'rate_hz:=100.0'],
+            'module_bridge': ['--ros-args', '-p', 'autostart:=false']}
+
+
+class Probe:
+    """A dds node on the graph's domain: one node's transition events (and, for the servo, its torque
+    commands and diagnostics), spun while that node's CLI calls run."""
+
+    def __init__(self, domain: int, node: str) -> None:
         from vsa_cubebot_control.transport import QoS, create_transport
         from vsa_cubebot_control.transport.messages import DiagnosticArray, Float64MultiArray, TransitionEvent
-        self.backend = backend
-        self.domain = random.SystemRandom().randint(1, 200)
-        env = ros2_env(self.domain)
-        self.procs = {}
-        # the sim brakes until the first command; a generous command timeout keeps a loaded machine's
-        # hiccups from dropping the arm between commands; joint states and commands at 200 Hz (the
-        # lifecycle does not depend on the rate) leave the CLI some CPU on 2 shared cores
-        for name, extra in (('torque_arm_sim', ['-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=200.0']),
-                            ('cartesian_stiffness_servo', ['-p', 'autostart:=false', '-p', 'trigger:=timer',
-                                                           '-p', 'rate_hz:=200.0']),
-                            ('module_bridge', ['-p', 'autostart:=false'])):
-            args = [sys.executable, '-m', f'vsa_cubebot_control.nodes.{name}', '--transport', backend]
-            self.procs[name] = subprocess.Popen(args + (['--ros-args', *extra] if extra else []), env=env,
-                                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                                stdin=subprocess.DEVNULL, text=True)
-        self.probe = create_transport('lifecycle_probe', backend='dds', domain_id=self.domain)
-        self.commands, self.events = [], []
-        self.probe.create_subscription(Float64MultiArray, '/effort_controller/commands',
+        self.t = create_transport(f'lifecycle_probe_{node.strip("/")}', backend='dds', domain_id=domain)
+        self.events, self.commands, self.servo_diag = [], [], {}
+        self.t.create_subscription(TransitionEvent, f'{node}/transition_event', self.events.append, QoS.STREAM)
+        if node == SERVO:
+            self.t.create_subscription(Float64MultiArray, '/effort_controller/commands',
                                        lambda m: self.commands.append((time.monotonic(), np.array(m.data))),
                                        QoS('reliable', 'volatile', 'keep_last', 1000))
-        self.probe.create_subscription(TransitionEvent, '/cartesian_stiffness_servo/transition_event',
-                                       self.events.append, QoS.STREAM)
-        self.servo_diag = {}
-        self.probe.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, QoS.STREAM)
+            self.t.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, QoS.STREAM)
 
     def _on_diag(self, msg):
         for status in msg.status:
             if status.name == 'cartesian_stiffness_servo':
                 self.servo_diag = {kv.key: kv.value for kv in status.values}
 
-    def cli(self, *args, timeout=120.0):
-        res = ros2(*args, domain=self.domain, timeout=timeout, check=False)
-        assert_no_rmw_warnings(res.stderr, 'ros2 ' + ' '.join(args))
-        return res
-
-    def set(self, node, label, expected):
-        """``ros2 lifecycle set NODE LABEL``, then the state must be ``expected``. rmw_cyclonedds drops a
-        reply when the client's reply reader has not matched within 100 ms (rmw_send_response) and
-        ros2cli then waits for ever: on a loaded machine that happens to the rclpy node's replies, so a
-        call that times out counts if the node did take the transition (``ros2 lifecycle get``)."""
-        try:
-            res = self.cli('lifecycle', 'set', node, label, '--no-daemon', timeout=60.0)
-            assert 'Transitioning successful' in res.stdout, (node, label, res.stdout, res.stderr)
-        except subprocess.TimeoutExpired:
-            print(f'{self.backend}: ros2 lifecycle set {node} {label}: no reply within 60 s, checking the state')
-        assert self.cli('lifecycle', 'get', node, '--no-daemon').stdout.strip() == expected, (node, label)
-
     def spin(self, seconds):
-        self.probe.spin_until(lambda: False, seconds)
+        self.t.spin_until(lambda: False, seconds)
 
     def commands_since(self, t0):
         return [c for t, c in self.commands if t >= t0]
 
+
+class Managed:
+    """torque_arm_sim + cartesian_stiffness_servo + module_bridge (autostart off) on one backend, a
+    probe per managed node, and the ros2 CLI on their domain."""
+
+    def __init__(self, backend: str):
+        self.backend = backend
+        self.nodes = NodeGroup(backend, managed_nodes())
+        self.domain = self.nodes.domain
+        self.probes = {node: Probe(self.domain, node) for node in (SERVO, BRIDGE)}
+        self.lost_replies = []
+
+    def calls(self, probe, *calls, timeout=120.0):
+        """CLI calls side by side, ``probe`` spun meanwhile; their CompletedProcesses (rmw warnings checked)."""
+        started = [Ros2Call(*args, domain=self.domain) for args in calls]
+        deadline = time.monotonic() + timeout
+        while not all(c.done() for c in started) and time.monotonic() < deadline:
+            self.nodes.check_alive()
+            probe.t.spin_once(0.05)
+        return [c.result(timeout=1.0, check=False) for c in started]
+
+    def set(self, node, label, goal):
+        """``ros2 lifecycle set NODE LABEL``: it prints ``Transitioning successful`` and the node's
+        transition_event says it reached ``goal``; or (REPLY_GRACE_S) the reply was lost after the node
+        took the transition, which the event shows; the call is tried again only when no transition
+        came at all."""
+        probe = self.probes[node]
+        for _attempt in range(2):
+            n = len(probe.events)
+
+            def reached():
+                return any(e.goal_state.label == goal for e in probe.events[n:])
+            call = Ros2Call('lifecycle', 'set', node, label, '--no-daemon', domain=self.domain)
+            t0, t_reached = time.monotonic(), None
+            while not call.done():
+                self.nodes.check_alive()
+                probe.t.spin_once(0.05)
+                now = time.monotonic()
+                if t_reached is None and reached():
+                    t_reached = now
+                if (t_reached is not None and now > t_reached + REPLY_GRACE_S) or \
+                        (t_reached is None and now > t0 + NO_TRANSITION_S):
+                    break
+            if call.done():
+                res = call.result(check=False)
+                assert 'Transitioning successful' in res.stdout, (node, label, res.stdout, res.stderr)
+                assert probe.t.spin_until(reached, 10), (node, label, 'no transition event to', goal)
+                return
+            call.kill()
+            if t_reached is not None:
+                self.lost_replies.append((node, label))
+                print(f'{self.backend}: ros2 lifecycle set {node} {label}: no reply {REPLY_GRACE_S:.0f} s after the '
+                      f'node reached {goal} (rmw_cyclonedds dropped it)')
+                return
+            print(f'{self.backend}: ros2 lifecycle set {node} {label}: no transition in {NO_TRANSITION_S:.0f} s, again')
+        raise AssertionError(f'{self.backend}: ros2 lifecycle set {node} {label} never reached {goal}')
+
     def close(self):
-        self.probe.shutdown()
-        return {name: stop(p, signal.SIGINT, timeout=20) for name, p in self.procs.items()}
+        for probe in self.probes.values():
+            probe.t.shutdown()
+        return self.nodes.close()
 
 
-@pytest.fixture(scope='module', params=['dds', 'ros'])
-def managed(request):
-    if request.param == 'ros' and RCLPY_MISSING:
-        pytest.skip(RCLPY_MISSING)
-    g = Managed(request.param)
-    try:
-        deadline = time.monotonic() + 90
-        nodes = ''
-        while time.monotonic() < deadline:
-            for name, proc in g.procs.items():
-                if proc.poll() is not None:
-                    raise AssertionError(f'{name} ({g.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
-            nodes = g.cli('lifecycle', 'nodes', '--no-daemon').stdout
-            if {'/cartesian_stiffness_servo', '/module_bridge'} <= set(nodes.split()):
-                break
-        yield g, nodes
-    finally:
-        outputs = g.close()
-    for name, (code, _out, err) in outputs.items():
-        assert code == 0, f'{name} ({g.backend}) exited {code} on SIGINT: {err[-1500:]}'
+def wait_listed(g: Managed) -> str:
+    """``ros2 lifecycle nodes`` until it lists both managed nodes; its last output."""
+    deadline = time.monotonic() + 120
+    nodes = ''
+    while time.monotonic() < deadline:
+        (res,) = g.calls(g.probes[SERVO], ('lifecycle', 'nodes', '--no-daemon'))
+        nodes = res.stdout
+        if {SERVO, BRIDGE} <= set(nodes.split()):
+            break
+    return nodes
 
 
-def test_ros2_lifecycle_nodes_lists_the_managed_nodes_only(managed):
-    g, nodes = managed
-    assert set(nodes.split()) == {'/cartesian_stiffness_servo', '/module_bridge'}, nodes   # not torque_arm_sim
-    services = g.cli('service', 'list', '-t', '--no-daemon').stdout
-    for name, kind in (('change_state', 'ChangeState'), ('get_state', 'GetState'),
-                       ('get_available_states', 'GetAvailableStates'),
-                       ('get_available_transitions', 'GetAvailableTransitions'),
-                       ('get_transition_graph', 'GetAvailableTransitions')):
-        for node in ('cartesian_stiffness_servo', 'module_bridge'):
-            assert f'/{node}/{name} [lifecycle_msgs/srv/{kind}]' in services, (node, name, services)
-
-
-def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(managed):
-    g, _ = managed
+def drive_servo(g: Managed, ready) -> dict:
+    """The servo through configure, activate, (a refused second activate), deactivate and cleanup,
+    checking its torque commands around each transition; returns what the checks of the nodes test need."""
+    ready.result()
+    p = g.probes[SERVO]
 
     def held_by_gravity_and_damping():
         # inactive; or, on a loaded machine, a joint state late by more than stale_timeout: the fallback,
         # the same gravity + damping torque
-        return g.servo_diag.get('lifecycle') == 'inactive' and g.servo_diag.get('mode') in ('inactive', 'fallback')
-    servo = '/cartesian_stiffness_servo'
-    assert g.cli('lifecycle', 'get', servo, '--no-daemon').stdout.strip() == 'unconfigured [1]'
-    t0 = time.monotonic()
-    g.spin(1.0)
-    assert g.commands_since(t0) == [], 'an unconfigured servo sent torque commands'
-    listed = g.cli('lifecycle', 'list', servo, '--no-daemon').stdout
-    assert '- configure [1]\n\tStart: unconfigured\n\tGoal: configuring' in listed and '- shutdown [5]' in listed, listed
-    g.set(servo, 'configure', 'inactive [2]')
+        return p.servo_diag.get('lifecycle') == 'inactive' and p.servo_diag.get('mode') in ('inactive', 'fallback')
+    # the probe matched the servo's command publisher: from here on, a command sent would be seen
+    assert p.t.spin_until(lambda: p.t.get_publishers_qos('/effort_controller/commands'), 60), 'servo publisher unseen'
+    t_unconfigured = time.monotonic()
+    got, listed, services = g.calls(p, ('lifecycle', 'get', SERVO, '--no-daemon'),
+                                    ('lifecycle', 'list', SERVO, '--no-daemon'), ('service', 'list', '-t', '--no-daemon'))
+    assert got.stdout.strip() == 'unconfigured [1]', got.stdout + got.stderr
+    assert '- configure [1]\n\tStart: unconfigured\n\tGoal: configuring' in listed.stdout and \
+        '- shutdown [5]' in listed.stdout, listed.stdout + listed.stderr
+    p.spin(max(0.0, t_unconfigured + 1.0 - time.monotonic()))
+    assert p.commands == [], f'an unconfigured servo sent torque commands ({time.monotonic() - t_unconfigured:.1f} s)'
+    g.set(SERVO, 'configure', 'inactive')
     t1 = time.monotonic()
-    g.spin(1.0)
-    held = g.commands_since(t1)
+    p.spin(1.0)
+    held = p.commands_since(t1)
     assert len(held) > 20, f'inactive: {len(held)} commands in 1 s'
     # the exact hold torque (gravity + damping) is checked cycle by cycle in test_lifecycle_nodes; here:
     # it carries the arm (a large, finite torque)
     assert np.abs(np.array(held)).max() > 50.0 and np.all(np.isfinite(held))
-    assert g.probe.spin_until(held_by_gravity_and_damping, 10), g.servo_diag
-    g.set(servo, 'activate', 'active [3]')
-    assert g.probe.spin_until(lambda: g.servo_diag.get('mode') == 'servo'
-                              and g.servo_diag.get('stiffness_scale') == '1.000', 10), g.servo_diag
-    around = np.array([c for t, c in g.commands if t >= t1])
+    assert p.t.spin_until(held_by_gravity_and_damping, 10), p.servo_diag
+    g.set(SERVO, 'activate', 'active')
+    assert p.t.spin_until(lambda: p.servo_diag.get('mode') == 'servo'
+                          and p.servo_diag.get('stiffness_scale') == '1.000', 10), p.servo_diag
+    around = np.array(p.commands_since(t1))
     steps = np.abs(np.diff(around, axis=0)).max(axis=1)
     print(f'{g.backend}: largest torque change between two commands across activate: {steps.max():.3f} Nm')
     from vsa_cubebot_control.arm_setup import load_arm
     assert np.all(np.isfinite(around)) and np.all(np.abs(around) <= load_arm('k1607').robot.effort_limit + 1e-9)
-    # a second activate is refused with the transitions that are available
-    again = g.cli('lifecycle', 'set', servo, 'activate', '--no-daemon')
-    assert 'Unknown transition requested' in again.stdout + again.stderr and '- deactivate [4]' in again.stdout + again.stderr
-    g.set(servo, 'deactivate', 'inactive [2]')
-    assert g.probe.spin_until(held_by_gravity_and_damping, 10), g.servo_diag
-    g.set(servo, 'cleanup', 'unconfigured [1]')
+    # active, as ros2 lifecycle get says, and a second activate is refused with the transitions available
+    got, again = g.calls(p, ('lifecycle', 'get', SERVO, '--no-daemon'), ('lifecycle', 'set', SERVO, 'activate',
+                                                                          '--no-daemon'))
+    assert got.stdout.strip() == 'active [3]', got.stdout + got.stderr
+    assert 'Unknown transition requested' in again.stdout + again.stderr and \
+        '- deactivate [4]' in again.stdout + again.stderr, again.stdout + again.stderr
+    g.set(SERVO, 'deactivate', 'inactive')
+    assert p.t.spin_until(held_by_gravity_and_damping, 10), p.servo_diag
+    g.set(SERVO, 'cleanup', 'unconfigured')
     t2 = time.monotonic()
-    g.spin(0.5)
-    late = [c for t, c in g.commands if t >= t2 + 0.2]
+    p.spin(1.0)
+    late = [c for t, c in p.commands if t >= t2 + 0.2]
     assert late == [], 'commands after cleanup'
-    g.spin(0.5)
-    states = [(e.start_state.label, e.goal_state.label) for e in g.events]
+    states = [(e.start_state.label, e.goal_state.label) for e in p.events]
     assert states == [('unconfigured', 'configuring'), ('configuring', 'inactive'), ('inactive', 'activating'),
                       ('activating', 'active'), ('active', 'deactivating'), ('deactivating', 'inactive'),
                       ('inactive', 'cleaningup'), ('cleaningup', 'unconfigured')], states
-    assert [e.transition.label for e in g.events][::2] == ['configure', 'activate', 'deactivate', 'cleanup']
+    assert [e.transition.label for e in p.events][::2] == ['configure', 'activate', 'deactivate', 'cleanup']
+    return {'services': services.stdout}
 
 
-def test_ros2_lifecycle_set_drives_the_bridge(managed):
-    g, _ = managed
-    bridge = '/module_bridge'
-    for label, state in (('configure', 'inactive [2]'), ('activate', 'active [3]'), ('deactivate', 'inactive [2]'),
-                         ('shutdown', 'finalized [4]')):
-        g.set(bridge, label, state)
-    assert g.cli('lifecycle', 'list', bridge, '--no-daemon').stdout.strip() == ''     # finalized: nothing left
+def drive_bridge(g: Managed, ready) -> None:
+    """The bridge through configure, activate, deactivate and shutdown; then finalized, with no transition left."""
+    ready.result()
+    p = g.probes[BRIDGE]
+    for label, goal in (('configure', 'inactive'), ('activate', 'active'), ('deactivate', 'inactive'),
+                        ('shutdown', 'finalized')):
+        g.set(BRIDGE, label, goal)
+    got, listed = g.calls(p, ('lifecycle', 'get', BRIDGE, '--no-daemon'), ('lifecycle', 'list', BRIDGE, '--no-daemon'))
+    assert got.stdout.strip() == 'finalized [4]', got.stdout + got.stderr
+    assert listed.returncode == 0 and listed.stdout.strip() == '', listed.stdout + listed.stderr  # nothing left
+    assert [e.transition.label for e in p.events][::2] == ['configure', 'activate', 'deactivate', 'shutdown']
+    assert [e.goal_state.label for e in p.events][1::2] == ['inactive', 'active', 'inactive', 'finalized']
+
+
+@pytest.fixture(scope='module')
+def runs():
+    """Both backends' graphs side by side, each driven through its transitions (servo and bridge side
+    by side); {(backend, 'nodes' | 'servo' | 'bridge'): future}. Every node must exit 0 on SIGINT at the end."""
+    backends = ['dds'] + ([] if RCLPY_MISSING else ['ros'])
+    graphs = {b: Managed(b) for b in backends}
+    futures = {}
+    try:
+        with ThreadPoolExecutor(3 * len(graphs)) as pool:
+            for b, g in graphs.items():
+                futures[(b, 'nodes')] = ready = pool.submit(wait_listed, g)
+                futures[(b, 'servo')] = pool.submit(drive_servo, g, ready)
+                futures[(b, 'bridge')] = pool.submit(drive_bridge, g, ready)
+        for b, g in graphs.items():
+            if g.lost_replies:
+                print(f'{b}: replies lost after the transition (shown by its event): {g.lost_replies}')
+        yield futures
+    finally:
+        with ThreadPoolExecutor(len(graphs)) as pool:
+            outputs = dict(zip(graphs, pool.map(Managed.close, graphs.values())))
+    for b, out in outputs.items():
+        graphs[b].nodes.assert_clean(out)
+
+
+@pytest.fixture(params=['dds', 'ros'])
+def backend(request):
+    if request.param == 'ros' and RCLPY_MISSING:
+        pytest.skip(RCLPY_MISSING)
+    return request.param
+
+
+def test_ros2_lifecycle_nodes_lists_the_managed_nodes_only(runs, backend):
+    nodes = runs[(backend, 'nodes')].result()
+    assert set(nodes.split()) == {SERVO, BRIDGE}, nodes   # not torque_arm_sim
+    services = runs[(backend, 'servo')].result()['services']
+    for name, kind in (('change_state', 'ChangeState'), ('get_state', 'GetState'),
+                       ('get_available_states', 'GetAvailableStates'),
+                       ('get_available_transitions', 'GetAvailableTransitions'),
+                       ('get_transition_graph', 'GetAvailableTransitions')):
+        for node in (SERVO, BRIDGE):
+            assert f'{node}/{name} [lifecycle_msgs/srv/{kind}]' in services, (node, name, services)
+
+
+def test_ros2_lifecycle_set_get_list_drive_the_servo_through_its_states(runs, backend):
+    runs[(backend, 'servo')].result()     # drive_servo's checks, raised here
+
+
+def test_ros2_lifecycle_set_drives_the_bridge(runs, backend):
+    runs[(backend, 'bridge')].result()    # drive_bridge's checks, raised here
