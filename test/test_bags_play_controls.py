@@ -25,7 +25,7 @@ from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport import messages as m
 
 from proc_util import REPO, make_env
-from ros2_util import requires_rclpy, requires_ros2, ros2
+from ros2_util import Ros2Call, fresh_domain, on_each, requires_ros2, ros2, ros2_env
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
 PEER = str(Path(__file__).resolve().parent / 'bags_peer.py')
@@ -301,6 +301,7 @@ def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
     mirrored = [t for t in services.all_service_types() if t.startswith('rosbag2_interfaces/')]
     assert {t.split('/')[-1] for t in mirrored} >= {'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate',
                                                      'IsPaused', 'GetRate', 'Seek'}, mirrored
+    shown = {t: Ros2Call('interface', 'show', t, domain=0) for t in mirrored}   # side by side: each one starts ros2
     for ros_type in mirrored:
         name = ros_type.split('/')[-1]
         hashes = {h['type_name']: h['hash_string']
@@ -308,9 +309,9 @@ def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
         assert services.service_type(ros_type).type_hash() == hashes[ros_type], ros_type
         for part in ('Request', 'Response', 'Event'):
             assert m.type_hash(f'{ros_type}_{part}') == hashes[f'{ros_type}_{part}'], (ros_type, part)
-        shown = ros2('interface', 'show', ros_type, domain=0).stdout
+        text = shown[ros_type].result(timeout=120).stdout
         # top-level lines only (nested types are shown indented below their field)
-        fields = [line.split('#')[0].strip() for line in shown.splitlines() if not line[:1].isspace()]
+        fields = [line.split('#')[0].strip() for line in text.splitlines() if not line[:1].isspace()]
         request, _, response = '\n'.join(f for f in fields if f).partition('---')
         assert request.strip() == m.definition(f'{ros_type}_Request').strip(), ros_type
         assert response.strip() == m.definition(f'{ros_type}_Response').strip(), ros_type
@@ -325,8 +326,7 @@ def _call(domain, service, srv, request='{}'):
 def _services_drive_a_player(tmp_path, transport):
     bag = _bag(tmp_path / 's.mcap', n=2000)   # 10 s at 200 Hz
     # <= 101: above it the ports of ROS 2 participants run into Linux's ephemeral range (ROS 2 docs)
-    domain = random.SystemRandom().randint(1, 100)
-    from ros2_util import ros2_env
+    domain = fresh_domain(1, 100)
     env = ros2_env(domain)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     player = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'replay', str(bag), '--start-paused',
@@ -360,14 +360,13 @@ def _services_drive_a_player(tmp_path, transport):
 
 
 @requires_ros2
-def test_rosbag2_services_on_the_dds_transport_with_ros2_service_call(tmp_path):
-    _services_drive_a_player(tmp_path, 'dds')
-
-
-@requires_ros2
-@requires_rclpy
-def test_rosbag2_services_on_the_ros_transport_with_ros2_service_call(tmp_path):
-    _services_drive_a_player(tmp_path, 'ros')
+def test_rosbag2_services_on_both_transports_with_ros2_service_call(tmp_path):
+    """A player on the dds transport and one on the ros transport, side by side on their own domains,
+    each driven by the same sequence of real ``ros2 service call``s."""
+    transports = ['dds', 'ros']     # (requires_ros2 also requires rclpy)
+    for name in transports:
+        (tmp_path / name).mkdir()
+    on_each({name: name for name in transports}, lambda name: _services_drive_a_player(tmp_path / name, name))
 
 
 def test_replay_timing_with_sim_time_log_times_is_real_pace(tmp_path):

@@ -1,7 +1,7 @@
 """The nodes' parameter tables as real ROS 2 sees them, on both transports (issue 15 item 4).
 
 The six nodes whose tables are new run as processes on ``--transport ros`` and on ``--transport
-dds`` (each backend on its own domain); a real rclpy observer calls their rcl
+dds`` (each backend on its own domain, both started side by side); a real rclpy observer calls their rcl
 ``describe_parameters`` service, which is what ``ros2 param describe`` prints: every table entry is
 there with the table's type, description, read-only flag and ``FloatingPointRange`` /
 ``IntegerRange``. A value outside a range is refused; one at a range's open end is refused with the
@@ -10,14 +10,10 @@ table's reason. (``ros2 param describe`` itself, on the CLI: test_ros2_cli.py.)
 
 import importlib
 import math
-import random
-import signal
-import subprocess
-import sys
 
 import pytest
 
-from ros2_util import RCLPY_MISSING, RclpyObserver, requires_ros2, ros2_env
+from ros2_util import NodeGroup, RclpyObserver, requires_ros2
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -28,54 +24,37 @@ TYPES = {'bool': 1, 'integer': 2, 'double': 3, 'string': 4, 'byte_array': 5, 'bo
 
 
 class Backend:
+    """The six nodes on one backend (:class:`ros2_util.NodeGroup`) and a real rclpy observer on their domain."""
+
     def __init__(self, backend):
         self.backend = backend
-        self.domain = random.SystemRandom().randint(1, 200)
-        env = ros2_env(self.domain)
-        self.procs = {node: subprocess.Popen([sys.executable, '-m', f'vsa_cubebot_control.nodes.{node}', '--transport',
-                                              backend, '--ros-args', *args], env=env, stdout=subprocess.PIPE,
-                                             stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-                      for node, args in NODES.items()}
-        self.observer = RclpyObserver(self.domain, f'param_observer_{backend}')
-
-    def _alive(self):
-        for node, proc in self.procs.items():
-            if proc.poll() is not None:
-                raise AssertionError(f'{node} ({self.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
+        self.nodes = NodeGroup(backend, {node: ['--ros-args', *args] for node, args in NODES.items()})
+        self.observer = RclpyObserver(self.nodes.domain, f'param_observer_{backend}')
 
     def call(self, srv_type, name, request):
-        return self.observer.call(srv_type, name, request, timeout=90.0, check=self._alive)
+        return self.observer.call(srv_type, name, request, timeout=90.0, check=self.nodes.check_alive)
 
     def close(self):
         """SIGINT to every node at once, then wait (six nodes on a loaded machine: generously)."""
         self.observer.close()
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        out = {}
-        for node, proc in self.procs.items():
-            try:
-                stdout, stderr = proc.communicate(timeout=90)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                stdout, stderr = proc.communicate()
-                raise AssertionError(f'{node} ({self.backend}) did not exit on SIGINT: {stderr[-1500:]}') from None
-            out[node] = (proc.returncode, stdout, stderr)
-        return out
+        return self.nodes.close(timeout=90)
 
 
-@pytest.fixture(scope='module', params=['dds', 'ros'])
-def backend(request):
-    if request.param == 'ros' and RCLPY_MISSING:
-        pytest.skip(RCLPY_MISSING)
-    b = Backend(request.param)
+@pytest.fixture(scope='module')
+def started():
+    """Both backends' nodes, started side by side (each on its own domain); stopped at the end of the module."""
+    both = {b: Backend(b) for b in ('dds', 'ros')}
     try:
-        yield b
+        yield both
     finally:
-        outputs = b.close()
-    for node, (code, _out, err) in outputs.items():
-        assert code == 0, f'{node} ({b.backend}) exited {code}: {err[-1500:]}'
-        assert 'Traceback' not in err, f'{node} ({b.backend}): {err[-2000:]}'
+        outputs = {b: side.close() for b, side in both.items()}
+    for b, out in outputs.items():
+        both[b].nodes.assert_clean(out)
+
+
+@pytest.fixture(params=['dds', 'ros'])
+def backend(request, started):
+    return started[request.param]
 
 
 def _table(node):

@@ -3,25 +3,28 @@
 One graph per backend (module-scoped: trajectory_planner, torque_arm_sim and
 cartesian_stiffness_servo as separate processes on one random domain), then the CLI calls users
 make: ``ros2 node list``, ``ros2 topic list -t / echo --once / hz / pub``, ``ros2 service list``,
-``ros2 param list / get / set / describe``. Every call also FAILS on any rmw_cyclonedds warning in
-its stderr (``Failed to parse type hash ... from USER_DATA '(null)'`` was printed once per service
-endpoint of a dds node before the endpoints carried rmw's USER_DATA).
+``ros2 param list / get / set / describe``. Each test makes its calls against both graphs side
+by side (a ros2 call spends seconds in start-up and discovery, most of it waiting), and
+independent calls on one graph side by side too. Every call also FAILS on any rmw_cyclonedds
+warning in its stderr (``Failed to parse type hash ... from USER_DATA '(null)'`` was printed once
+per service endpoint of a dds node before the endpoints carried rmw's USER_DATA).
 """
 
 import json
 import math
-import random
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 import yaml
-from proc_util import REPO, stop, stop_together
-from ros2_util import RCLPY_MISSING, requires_ros2, ros2, ros2_env
+from proc_util import REPO, stop
+from ros2_util import (RCLPY_MISSING, NodeGroup, Ros2Call, assert_no_rmw_warnings, fresh_domain, on_each,
+                       requires_ros2, ros2_env)
 
 from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 
@@ -31,17 +34,12 @@ NODES = ('trajectory_planner', 'torque_arm_sim', 'cartesian_stiffness_servo')
 #: the servo loop at a 250 Hz state rate with 0.5 s stale timeouts, as in test_ros2_graphs.py: at the
 #: 1 kHz defaults a loaded 2-core machine stalls the loop past the servo's 50 ms stale timeout, the
 #: servo holds, and a target pose from `ros2 topic pub` moved nothing (the CLI sees the same topics)
-LOOP_PARAMS = {'torque_arm_sim': ['command_timeout:=0.5', 'publish_rate_hz:=250.0'],
-               'cartesian_stiffness_servo': ['stale_timeout:=0.5']}
+NODE_ARGS = {'trajectory_planner': ['--params-file', str(REPO / 'config' / 'circle_drawing.yaml')],
+             'torque_arm_sim': ['--ros-args', '-p', 'command_timeout:=0.5', '-p', 'publish_rate_hz:=250.0'],
+             'cartesian_stiffness_servo': ['--ros-args', '-p', 'stale_timeout:=0.5']}
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters', 'list_parameters',
                   'set_parameters', 'set_parameters_atomically')
-#: what rmw_cyclonedds (or rcl/rclpy) prints when something on the wire is off
-RMW_COMPLAINT = re.compile(r'\[(WARN|ERROR)\][^\n]*\[rmw_cyclonedds_cpp\]|Failed to parse type hash|USER_DATA')
-
-
-def assert_no_rmw_warnings(stderr: str, what: str) -> None:
-    bad = [line for line in stderr.splitlines() if RMW_COMPLAINT.search(line)]
-    assert not bad, f'{what}: rmw complained {len(bad)} time(s), first: {bad[0]}'
+HZ_TOPIC = '/cartesian_stiffness_servo/current_pose'
 
 
 class Graph:
@@ -49,69 +47,62 @@ class Graph:
 
     def __init__(self, backend: str) -> None:
         self.backend = backend
-        self.domain = random.SystemRandom().randint(1, 200)
-        self.prefetched = {}
-        self.pool = None
-        env = ros2_env(self.domain)
-        self.procs = {}
-        for name in NODES:
-            args = [sys.executable, '-m', f'vsa_cubebot_control.nodes.{name}', '--transport', backend]
-            if name == 'trajectory_planner':
-                args += ['--params-file', str(REPO / 'config' / 'circle_drawing.yaml')]
-            args += ['--ros-args', *[a for p in LOOP_PARAMS.get(name, ()) for a in ('-p', p)]]
-            self.procs[name] = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                                stdin=subprocess.DEVNULL, text=True)
+        self.nodes = NodeGroup(backend, NODE_ARGS)
+        self.domain = self.nodes.domain
+        self.hz = None
+        self.hz_lines = []
 
-    def cli(self, *args, timeout: float = 60.0, check: bool = True) -> subprocess.CompletedProcess:
-        future = self.prefetched.pop(tuple(map(str, args)), None)
-        res = future.result() if future is not None else ros2(*args, domain=self.domain, timeout=timeout,
-                                                              check=check)
-        assert_no_rmw_warnings(res.stderr, 'ros2 ' + ' '.join(map(str, args)))
-        return res
+    def cli(self, *args, timeout: float = 90.0, check: bool = True) -> subprocess.CompletedProcess:
+        """``ros2 ARGS`` on this graph's domain (rmw warnings checked)."""
+        return Ros2Call(*args, domain=self.domain).result(timeout=timeout, check=check)
 
-    def prefetch(self, calls) -> None:
-        """Start CLI calls that change nothing side by side now (each ros2 call spends seconds in
-        start-up and discovery); :meth:`cli` with the same arguments returns their result."""
-        self.pool = ThreadPoolExecutor(4)
-        for args in calls:
-            self.prefetched[tuple(args)] = self.pool.submit(ros2, *args, domain=self.domain, timeout=120)
+    def clis(self, *calls, timeout: float = 90.0, check: bool = True) -> list:
+        """Independent ``ros2`` calls side by side; their CompletedProcesses in order."""
+        started = [Ros2Call(*args, domain=self.domain) for args in calls]
+        return [c.result(timeout=timeout, check=check) for c in started]
 
-    def settle(self) -> None:
-        """Wait for the prefetched CLI calls: a dozen ros2 processes starting at once starve the 1 kHz
-        loop on a loaded machine (the sim then applies zero torque after command_timeout)."""
-        for future in list(self.prefetched.values()):
-            future.exception()
+    def start_hz(self) -> None:
+        """``ros2 topic hz`` of the servo's pose stream from now on (averaging over all it receives)."""
+        self.hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000'], env=ros2_env(self.domain),
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        threading.Thread(target=lambda: self.hz_lines.extend(self.hz.stdout), daemon=True).start()
 
-    def node_names(self) -> set:
-        return set(self.cli('node', 'list', '--no-daemon', '--all').stdout.split())
+    def stop_hz(self) -> str:
+        """Stop ``ros2 topic hz`` (SIGINT) and return its stderr."""
+        if self.hz is None:
+            return ''
+        self.hz.send_signal(signal.SIGINT)
+        try:
+            _, err = self.hz.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.hz.kill()
+            _, err = self.hz.communicate()
+        self.hz = None
+        return err
 
     def close(self) -> dict:
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
-        return stop_together(self.procs)
+        self.stop_hz()
+        return self.nodes.close()
 
 
 def _ready(g: 'Graph') -> 'Graph':
-    """Wait until ``ros2 node list`` lists the graph's three nodes, then prefetch the read-only calls."""
-    deadline = time.monotonic() + 90
+    """Wait until ``ros2 node list`` lists the graph's three nodes; then ``ros2 topic hz`` starts."""
+    deadline = time.monotonic() + 120
     names = set()
     while time.monotonic() < deadline:
-        for name, proc in g.procs.items():
-            if proc.poll() is not None:
-                raise AssertionError(f'{name} ({g.backend}) exited {proc.returncode}: {proc.stderr.read()[-2000:]}')
-        names = g.node_names()
+        g.nodes.check_alive()
+        names = set(g.cli('node', 'list', '--no-daemon', '--all').stdout.split())
         if all('/' + n in names for n in NODES):
             break
     assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
-    g.prefetch(READ_ONLY_CALLS)
+    g.start_hz()
     return g
 
 
 @pytest.fixture(scope='module')
 def graphs():
-    """Both backends' graphs, started side by side (each on its own domain), each ready and with its
-    read-only CLI calls prefetched; {backend: Graph or the exception that stopped it}. Every node
-    must exit 0 on SIGINT at the end."""
+    """Both backends' graphs, started side by side (each on its own domain), each ready;
+    {backend: Graph or the exception that stopped it}. Every node must exit 0 on SIGINT at the end."""
     backends = ['dds'] + ([] if RCLPY_MISSING else ['ros'])
     started = {b: Graph(b) for b in backends}
     try:
@@ -121,112 +112,87 @@ def graphs():
             for b, f in futures.items():
                 try:
                     ready[b] = f.result()
-                except Exception as exc:  # noqa: BLE001 - that backend's tests fail with it, the other's run
+                except Exception as exc:  # noqa: BLE001 - that backend's checks fail with it, the other's run
                     ready[b] = exc
         yield ready
     finally:
         with ThreadPoolExecutor(len(started)) as pool:
             outputs = dict(zip(started, pool.map(lambda g: g.close(), started.values())))
     for backend, per_node in outputs.items():
-        for name, (code, _out, err) in per_node.items():
-            assert code == 0, f'{name} ({backend}) exited {code} on SIGINT: {err[-1500:]}'
+        started[backend].nodes.assert_clean(per_node)
 
 
-@pytest.fixture(params=['dds', 'ros'])
-def graph(request, graphs):
-    if request.param == 'ros' and RCLPY_MISSING:
-        pytest.skip(RCLPY_MISSING)
-    g = graphs[request.param]
-    if isinstance(g, Exception):
-        raise g
-    return g
-
-
-#: the calls of the tests below that change nothing (rejected parameter sets included)
-READ_ONLY_CALLS = [
-    ('topic', 'list', '-t', '--no-daemon'),
-    ('service', 'list', '-t', '--no-daemon'),
-    ('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length'),
-    ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
-    ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
-    ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
-    # (not prefetched: the torque_arm_sim describe and the open-end set run in their tests, so that no more
-    # ros2 processes start at once than the 1 kHz loop of the target-pose test survives on a loaded machine)
-    ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
-    ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
-    ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
-]
-
-
-def parallel(*calls):
-    """Run independent CLI calls side by side (each one waits for discovery on its own)."""
-    with ThreadPoolExecutor(len(calls)) as pool:
-        return [f.result() for f in [pool.submit(c) for c in calls]]
+def on_both(graphs, check):
+    """``check(graph)`` on every backend's graph side by side (a failure names its backend)."""
+    def run(g):
+        if isinstance(g, Exception):
+            raise g
+        return check(g)
+    return on_each(graphs, run)
 
 
 # ---------------------------------------------------------------- graph listings
-def test_node_topic_and_service_lists(graph):
-    topics, services = parallel(lambda: graph.cli('topic', 'list', '-t', '--no-daemon').stdout,
-                                lambda: graph.cli('service', 'list', '-t', '--no-daemon').stdout)
-    listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
-    for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
-                         '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
-                         '/cartesian_stiffness_servo/current_pose': 'geometry_msgs/msg/PoseStamped',
-                         '/cartesian_stiffness_servo/target_pose': 'geometry_msgs/msg/PoseStamped',
-                         '/circle/equilibrium_trajectory': 'trajectory_msgs/msg/JointTrajectory',
-                         '/circle/desired_path': 'nav_msgs/msg/Path',
-                         '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}.items():
-        assert listed.get(topic) == type_, f'{topic}: ros2 topic list -t says {listed.get(topic)!r}\n{topics}'
-    srv = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', services, re.M))
-    for node in NODES:
-        for name in PARAM_SERVICES:
-            kind = ''.join(p.capitalize() for p in name.split('_'))
-            assert srv.get(f'/{node}/{name}') == f'rcl_interfaces/srv/{kind}', f'/{node}/{name} missing:\n{services}'
+def test_node_topic_and_service_lists(graphs):
+    def check(graph):
+        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t', '--no-daemon'),
+                                                          ('service', 'list', '-t', '--no-daemon')))
+        listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
+        for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
+                             '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
+                             '/cartesian_stiffness_servo/current_pose': 'geometry_msgs/msg/PoseStamped',
+                             '/cartesian_stiffness_servo/target_pose': 'geometry_msgs/msg/PoseStamped',
+                             '/circle/equilibrium_trajectory': 'trajectory_msgs/msg/JointTrajectory',
+                             '/circle/desired_path': 'nav_msgs/msg/Path',
+                             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}.items():
+            assert listed.get(topic) == type_, f'{topic}: ros2 topic list -t says {listed.get(topic)!r}\n{topics}'
+        srv = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', services, re.M))
+        for node in NODES:
+            for name in PARAM_SERVICES:
+                kind = ''.join(p.capitalize() for p in name.split('_'))
+                assert srv.get(f'/{node}/{name}') == f'rcl_interfaces/srv/{kind}', f'/{node}/{name} missing:\n{services}'
+    on_both(graphs, check)
 
 
-def test_topic_echo_joint_states_once(graph):
-    out = graph.cli('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length', timeout=60).stdout
-    msg = yaml.safe_load(out.split('\n---')[0])
-    assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
-    assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
-    assert msg['header']['stamp']['sec'] > 1_600_000_000  # wall time of this run, not zero
+def test_topic_echo_joint_states_once(graphs):
+    def check(graph):
+        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length').stdout
+        msg = yaml.safe_load(out.split('\n---')[0])
+        assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
+        assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
+        assert msg['header']['stamp']['sec'] > 1_600_000_000  # wall time of this run, not zero
+    on_both(graphs, check)
 
 
-def test_topic_hz_matches_a_probe_on_the_same_topic(graph):
-    """``ros2 topic hz`` of the servo's pose stream vs. our own dds subscriber over the same seconds."""
-    import threading
+def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
+    """``ros2 topic hz`` of the servo's pose stream (running since the graph was ready) vs. our own dds
+    subscriber on the same topic: the stream's rate is steady, so hz's average over its whole window
+    and ours over the last seconds agree."""
     from vsa_cubebot_control.transport import QoS, create_transport
     from vsa_cubebot_control.transport.messages import PoseStamped
-    probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
-    stamps = []
-    probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose',
-                              lambda m: stamps.append(time.monotonic()), QoS.STREAM)
-    hz = subprocess.Popen(['ros2', 'topic', 'hz', '/cartesian_stiffness_servo/current_pose', '--window', '100000'],
-                          env=ros2_env(graph.domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines = []
-    reader = threading.Thread(target=lambda: lines.extend(hz.stdout), daemon=True)
-    reader.start()
-    try:
-        first = None
-        deadline = time.monotonic() + 90   # hz starts slowly on a loaded machine; then 5 s of averaging
-        while time.monotonic() < deadline and (first is None or time.monotonic() < first + 5.0):
-            probe.spin_once(0.05)
-            if first is None and any('average rate' in line for line in lines):
-                first = time.monotonic()
-    finally:
-        hz.send_signal(signal.SIGINT)
-        _, err = hz.communicate(timeout=20)
-        reader.join(10)
-        probe.shutdown()
-    out = ''.join(lines)
-    assert_no_rmw_warnings(err, 'ros2 topic hz')
-    rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', out)]
-    assert rates, f'ros2 topic hz printed no rate:\n{out[-1000:]}\n{err[-1000:]}'
-    # hz averages every sample since it subscribed: compare with our count over those ~6 s
-    recent = [s for s in stamps if s > stamps[-1] - 6.0]
-    ours = (len(recent) - 1) / (recent[-1] - recent[0])
-    assert ours > 1, f'the servo published its pose at only {ours:.1f} Hz'
-    assert 0.6 * ours < rates[-1] < 1.4 * ours, f'ros2 topic hz says {rates[-1]:.1f} Hz, our subscriber {ours:.1f} Hz'
+
+    def check(graph):
+        probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
+        stamps = []
+        probe.create_subscription(PoseStamped, HZ_TOPIC, lambda m: stamps.append(time.monotonic()), QoS.STREAM)
+        try:
+            assert probe.spin_until(lambda: len(stamps) > 1, 60), 'no pose from the servo'
+            t0 = stamps[-1]
+            # 4 s of our own samples, and hz printing its average meanwhile (hz starts slowly on a loaded machine)
+            n0 = len(graph.hz_lines)
+            probe.spin_until(lambda: time.monotonic() > t0 + 4.0 and any(
+                'average rate' in line for line in graph.hz_lines[n0:]) or time.monotonic() > t0 + 90, 95)
+        finally:
+            err = graph.stop_hz()
+            probe.shutdown()
+        out = ''.join(graph.hz_lines)
+        assert_no_rmw_warnings(err, 'ros2 topic hz')
+        rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', out)]
+        assert rates, f'ros2 topic hz printed no rate:\n{out[-1000:]}\n{err[-1000:]}'
+        recent = [s for s in stamps if s >= t0]
+        ours = (len(recent) - 1) / (recent[-1] - recent[0])
+        assert ours > 1, f'the servo published its pose at only {ours:.1f} Hz'
+        assert 0.6 * ours < rates[-1] < 1.4 * ours, f'ros2 topic hz says {rates[-1]:.1f} Hz, our subscriber {ours:.1f} Hz'
+    on_both(graphs, check)
 
 
 RCLPY_GRAPH_QOS = '''
@@ -248,7 +214,7 @@ print(json.dumps(found))
 '''
 
 
-def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graph):
+def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graphs):
     """rclpy's graph API (rmw_cyclonedds) on every documented topic our three nodes publish: type,
     node and QoS exactly as the topic's msg_docs page states."""
     pages = {}
@@ -264,109 +230,120 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graph):
                            '/cartesian_stiffness_servo/commanded_wrench': 'cartesian_stiffness_servo',
                            '/circle/equilibrium_trajectory': 'trajectory_planner',
                            '/circle/desired_path': 'trajectory_planner'}
-    res = subprocess.run([sys.executable, '-c', RCLPY_GRAPH_QOS, *expected_publishers], capture_output=True,
-                         text=True, timeout=120, env=ros2_env(graph.domain))
-    assert res.returncode == 0, res.stderr[-2000:]
-    assert_no_rmw_warnings(res.stderr, 'rclpy graph query')
-    found = json.loads(res.stdout.strip().splitlines()[-1])
-    for topic, node in expected_publishers.items():
-        type_, reliability, durability, depth = pages[topic]
-        if (reliability, durability) == ('RELIABLE', 'VOLATILE'):   # msg_docs/README: publishers keep >= 1000
-            depth = max(depth, 1000)
-        assert found.get(topic) == [[node, type_, reliability, durability, 'KEEP_LAST', depth]], (topic, found.get(topic))
+
+    def check(graph):
+        res = subprocess.run([sys.executable, '-c', RCLPY_GRAPH_QOS, *expected_publishers], capture_output=True,
+                             text=True, timeout=120, env=ros2_env(graph.domain))
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert_no_rmw_warnings(res.stderr, 'rclpy graph query')
+        found = json.loads(res.stdout.strip().splitlines()[-1])
+        for topic, node in expected_publishers.items():
+            type_, reliability, durability, depth = pages[topic]
+            if (reliability, durability) == ('RELIABLE', 'VOLATILE'):   # msg_docs/README: publishers keep >= 1000
+                depth = max(depth, 1000)
+            assert found.get(topic) == [[node, type_, reliability, durability, 'KEEP_LAST', depth]], \
+                (topic, found.get(topic))
+    on_both(graphs, check)
 
 
 # ---------------------------------------------------------------- parameters
-def test_param_list_get_describe(graph):
-    listed, got, described = parallel(
-        lambda: graph.cli('param', 'list', '/cartesian_stiffness_servo', '--no-daemon').stdout,
-        lambda: graph.cli('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon').stdout,
-        lambda: graph.cli('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider',
-                          '--no-daemon').stdout)
-    # after the others, not beside them: more ros2 processes at once starve the 1 kHz loop on a loaded machine
-    sim = graph.cli('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon').stdout
-    names = set(listed.split())
-    assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
-    # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
-    assert got.strip() == "String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', 'joint7']", got
-    assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), described
-    assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
-    # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
-    assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n', described), \
-        described
-    assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n\s+Max value: 1000000\n',
-                     described), described
-    # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
-    assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
-                     r'\s+Max value: 20000\.0\n', sim), sim
-    assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
-                     r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
+def test_param_list_get_describe(graphs):
+    def check(graph):
+        listed, got, described, sim = (r.stdout for r in graph.clis(
+            ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
+            ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
+            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
+            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon')))
+        names = set(listed.split())
+        assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
+        # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
+        assert got.strip() == ("String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', "
+                               "'joint7']"), got
+        assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), \
+            described
+        assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
+        # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
+        assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n',
+                         described), described
+        assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n'
+                         r'\s+Max value: 1000000\n', described), described
+        # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
+        assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
+                         r'\s+Max value: 20000\.0\n', sim), sim
+        assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
+                         r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
+    on_both(graphs, check)
 
 
-def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graph):
-    def set_(node, name, value):
-        res = graph.cli('param', 'set', node, name, value, '--no-daemon')
-        return (res.stdout + res.stderr).strip()  # ros2 param set prints a failure on stderr
-    unreachable, wrong_type, out_of_range = parallel(
-        lambda: set_('/trajectory_planner', 'circle.radius_mm', '2000.0'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', 'soft'),
-        lambda: set_('/cartesian_stiffness_servo', 'damping_ratio', '7.0'))
-    open_end = set_('/cartesian_stiffness_servo', 'damping_ratio', '0.0')
-    # the planner refuses a circle it cannot reach and says why: the point and the reachable band
-    assert unreachable.startswith('Setting parameter failed:'), unreachable
-    assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
-        unreachable
-    assert wrong_type.startswith('Setting parameter failed:'), wrong_type
-    if graph.backend == 'dds':   # rclpy refuses a wrong type itself, before our callback, naming no parameter
-        assert 'damping_ratio' in wrong_type, wrong_type
-    else:
-        assert 'Wrong parameter type' in wrong_type, wrong_type
-    # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
-    assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
-    if graph.backend == 'dds':
-        assert '7.0 outside 0..5' in out_of_range, out_of_range
-    else:   # rclpy applies the descriptor itself, before our callback, in its own words
-        assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
-    # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
-    assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
-    assert set_('/trajectory_planner', 'circle.period_s', '12.5') == 'Set parameter successful'
-    after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
-    assert after == 'Double value is: 12.5', after
+def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
+    def check(graph):
+        # the four rejected values side by side (a rejection changes nothing), then an accepted one and its get
+        unreachable, wrong_type, out_of_range, open_end = ((r.stdout + r.stderr).strip() for r in graph.clis(
+            ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon')))
+        # the planner refuses a circle it cannot reach and says why: the point and the reachable band
+        assert unreachable.startswith('Setting parameter failed:'), unreachable   # (ros2 param set: on stderr)
+        assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
+            unreachable
+        assert wrong_type.startswith('Setting parameter failed:'), wrong_type
+        if graph.backend == 'dds':   # rclpy refuses a wrong type itself, before our callback, naming no parameter
+            assert 'damping_ratio' in wrong_type, wrong_type
+        else:
+            assert 'Wrong parameter type' in wrong_type, wrong_type
+        # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
+        assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
+        if graph.backend == 'dds':
+            assert '7.0 outside 0..5' in out_of_range, out_of_range
+        else:   # rclpy applies the descriptor itself, before our callback, in its own words
+            assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
+        # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
+        assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
+        accepted = graph.cli('param', 'set', '/trajectory_planner', 'circle.period_s', '12.5', '--no-daemon')
+        assert (accepted.stdout + accepted.stderr).strip() == 'Set parameter successful'
+        after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
+        assert after == 'Double value is: 12.5', after
+    on_both(graphs, check)
 
 
 # ---------------------------------------------------------------- a target pose from the command line
-def test_topic_pub_target_pose_moves_the_servo(graph):
+def test_topic_pub_target_pose_moves_the_servo(graphs):
     from vsa_cubebot_control.transport import QoS, create_transport
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
-    graph.settle()
-    probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
-    poses, commands = [], []
-    probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
-    probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
-    try:
-        assert probe.spin_until(lambda: len(poses) > 20 and len(commands) > 20, 30), 'no pose / commands from the servo'
-        start = poses[-1].pose
-        tau_before = list(commands[-1].data)
-        target = {'header': {'frame_id': 'base_link'},
-                  'pose': {'position': {'x': start.position.x + 0.05, 'y': start.position.y, 'z': start.position.z},
-                           'orientation': {'x': start.orientation.x, 'y': start.orientation.y,
-                                           'z': start.orientation.z, 'w': start.orientation.w}}}
-        # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
-        # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
-        # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
-        graph.cli('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3', '/cartesian_stiffness_servo/target_pose',
-                  'geometry_msgs/msg/PoseStamped', yaml.safe_dump(target, default_flow_style=True).strip(),
-                  timeout=60)
 
-        def moved():
-            return poses[-1].pose.position.x - start.position.x > 0.02
-        assert probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
-                                             f'towards a target 0.05 m away')
-        tau_after = list(commands[-1].data)
-        assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, (tau_before,
-                                                                                                      tau_after)
-    finally:
-        probe.shutdown()
+    def check(graph):
+        probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
+        poses, commands = [], []
+        probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
+        probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
+        try:
+            assert probe.spin_until(lambda: len(poses) > 20 and len(commands) > 20, 30), 'no pose / commands'
+            start = poses[-1].pose
+            tau_before = list(commands[-1].data)
+            target = {'header': {'frame_id': 'base_link'},
+                      'pose': {'position': {'x': start.position.x + 0.05, 'y': start.position.y, 'z': start.position.z},
+                               'orientation': {'x': start.orientation.x, 'y': start.orientation.y,
+                                               'z': start.orientation.z, 'w': start.orientation.w}}}
+            # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
+            # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
+            # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
+            pub = Ros2Call('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3',
+                           '/cartesian_stiffness_servo/target_pose', 'geometry_msgs/msg/PoseStamped',
+                           yaml.safe_dump(target, default_flow_style=True).strip(), domain=graph.domain)
+
+            def moved():
+                return poses[-1].pose.position.x - start.position.x > 0.02
+            ok = probe.spin_until(lambda: moved() and pub.done(), 90)
+            pub.result(timeout=30)
+            assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
+                                                       f'towards a target 0.05 m away')
+            tau_after = list(commands[-1].data)
+            assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
+                (tau_before, tau_after)
+        finally:
+            probe.shutdown()
+    on_both(graphs, check)
 
 
 # ---------------------------------------------------------------- USER_DATA next to a real rclpy node
@@ -387,7 +364,7 @@ def test_service_endpoints_carry_the_user_data_of_a_real_rclpy_node():
     from cyclonedds.domain import DomainParticipant
     from vsa_cubebot_control.transport import create_transport
     from vsa_cubebot_control.transport.dds_backend import user_data_value
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     ref = subprocess.Popen([sys.executable, '-c', RCLPY_NODE, '30'], env=ros2_env(domain),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     ours = create_transport('dds_reference', backend='dds', domain_id=domain)
@@ -485,7 +462,7 @@ def lopsided_run(wait_s: float, lopsided_wanted: int = 3, timeout: float = 150.0
     ``lopsided_wanted`` requests arrive before their reply readers matched (or 200 calls)."""
     import threading
     from ros2_util import LOOPBACK_URI
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     server_env = dict(ros2_env(domain), CYCLONEDDS_URI=LOOPBACK_URI + ',' + QUICK_NACK)
     server = subprocess.Popen([sys.executable, '-c', LOPSIDED_SERVER, str(wait_s)], env=server_env, text=True,
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -584,15 +561,28 @@ class Listener:
 
 
 @pytest.fixture(scope='module')
-def our_bag(graphs, tmp_path_factory):
-    """A short recording of the running dds graph by our own recorder (``vsa-cubebot record``)."""
+def bags(graphs, tmp_path_factory):
+    """Two short recordings of the running dds graph, made side by side: ``ours`` by our own recorder
+    (``vsa-cubebot record``) and ``rosbag2`` by ``ros2 bag record -s mcap`` (a folder)."""
     graph = graphs['dds']
     if isinstance(graph, Exception):
         raise graph
-    path = tmp_path_factory.mktemp('ours') / 'servo_run.mcap'
-    our_cli('record', '-o', path, '--quiet', '--duration', '3', '/joint_states', '/circle/desired_path',
-            '/cartesian_stiffness_servo/current_pose', domain=graph.domain)
-    return path
+    ours = tmp_path_factory.mktemp('ours') / 'servo_run.mcap'
+    theirs = tmp_path_factory.mktemp('rosbag2')
+    with ThreadPoolExecutor(2) as pool:
+        made = [pool.submit(our_cli, 'record', '-o', ours, '--quiet', '--duration', '3', '/joint_states',
+                            '/circle/desired_path', '/cartesian_stiffness_servo/current_pose', domain=graph.domain),
+                pool.submit(record_for, ['ros2', 'bag', 'record', '-s', 'mcap', '-o', 'rosbag2_run', '/joint_states',
+                                         '/cartesian_stiffness_servo/current_pose'], graph.domain, 3.0,
+                            ready="Subscribed to topic '/joint_states'", cwd=theirs)]
+        for future in made:
+            future.result()
+    return {'ours': ours, 'rosbag2': theirs / 'rosbag2_run'}
+
+
+@pytest.fixture(scope='module')
+def our_bag(bags):
+    return bags['ours']
 
 
 def test_ros2_bag_info_reads_our_bag(our_bag):
@@ -614,7 +604,7 @@ def test_ros2_bag_play_of_our_bag_uses_the_recorded_qos(our_bag):
     """rosbag2 republishes with the offered_qos_profiles our writer stored: the latched plan as
     reliable + transient-local (a late joiner gets it), the joint states volatile."""
     from vsa_cubebot_control.bags.reader import BagReader
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     listener = Listener(domain)
     first = next(m for m in BagReader(our_bag).messages() if m.topic == '/joint_states')
     play = subprocess.Popen(['ros2', 'bag', 'play', str(our_bag), '--delay', '1.0',
@@ -640,20 +630,17 @@ def test_ros2_bag_play_of_our_bag_uses_the_recorded_qos(our_bag):
     assert listener.joint_states[0].name == [f'joint{i}' for i in range(1, 8)]
 
 
-def test_ros2_bag_record_is_read_by_analyze_and_replayed_by_replay(graph, tmp_path):
-    if graph.backend != 'dds':
-        pytest.skip('bags: recorded once, from the dds graph')
-    record_for(['ros2', 'bag', 'record', '-s', 'mcap', '-o', 'rosbag2_run', '/joint_states',
-                '/cartesian_stiffness_servo/current_pose'], graph.domain, 3.0,
-               ready="Subscribed to topic '/joint_states'", cwd=tmp_path)
-    bag_dir = tmp_path / 'rosbag2_run'
+def test_ros2_bag_record_is_read_by_analyze_and_replayed_by_replay(bags):
+    """``ros2 bag record -s mcap`` of the dds graph (the ``bags`` fixture): our ``analyze`` reads it and our
+    ``replay`` republishes every joint state of it."""
+    bag_dir = bags['rosbag2']
     info = bag_info(bag_dir)
     recorded = info['topics']['/joint_states'][1]
     assert recorded > 20, info
-    report = json.loads(our_cli('analyze', bag_dir, '--json', domain=graph.domain).stdout)
+    report = json.loads(our_cli('analyze', bag_dir, '--json', domain=fresh_domain()).stdout)
     js = report['details']['results']['joint_states']
     assert js['messages'] == recorded and sorted(js['joints']) == [f'joint{i}' for i in range(1, 8)], js
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     listener = Listener(domain)
     mcap_file = next(bag_dir.glob('*.mcap'))
     replay = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'replay', str(mcap_file), '--quiet',

@@ -10,12 +10,12 @@ that joint's effort state on ``/joint_states`` -- and that the arm rests at the 
 positions with the servo holding it against gravity (Pinocchio, straight from the URDF).
 """
 
-import random
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
 from proc_util import REPO
-from ros2_util import overlay_env, requires_ros2
+from ros2_util import fresh_domain, overlay_env, requires_ros2
 from test_ros2_packaging import start, stop_group
 
 from vsa_cubebot_control.config_files import read_yaml
@@ -51,14 +51,14 @@ def test_both_arms_set_ups_agree_with_their_urdf_and_the_launch_file_builds():
 ARM_SECTIONS = {'k1607': 'rrc_k1607', 'panda': 'panda'}
 
 
-@pytest.mark.parametrize('arm', sorted(ARM_SECTIONS))
-def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_overlay, arm):
+def _launch_and_settle(ros2_overlay, arm):
     """``ros2 launch vsa_cubebot_control ros2_control_servo.launch.py arm:=ARM description:=none`` from
-    the colcon overlay (this tree has no robot_state_publisher: the test publishes /robot_description)."""
+    the colcon overlay (this tree has no robot_state_publisher: a dds probe publishes /robot_description)
+    until the servo's command has settled and the mock reports it back; (joint states, commands, launch output)."""
     from vsa_cubebot_control.transport import QoS, create_transport
     from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, String
     setup = ros2_control_setup(arm)
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     bus = create_transport('ros2_control_probe', backend='dds', domain_id=domain)
     description = bus.create_publisher(String, '/robot_description', QoS.PLAN)
     description.publish(String(data=setup.urdf.read_text()))
@@ -75,13 +75,29 @@ def test_launch_file_drives_the_real_controller_manager_in_joint_order(ros2_over
             last = np.array(commands[-1].data)
             return (np.allclose(np.array(commands[-20].data), last, atol=1e-9)
                     and _efforts_in(states[-1], setup.joints).tolist() == last.tolist())
-        ok = bus.spin_until(settled, 150)
+        ok = bus.spin_until(settled, 180)
         assert launch.poll() is None, f'ros2 launch ended: {launch.stdout.read()[-3000:]}'
         assert ok, (f'commands {len(commands)}, states {len(states)}; last command '
                     f'{commands[-1].data if commands else None}, last effort {states[-1].effort if states else None}')
     finally:
         _code, out = stop_group(launch)
         bus.shutdown()
+    return states, commands, out
+
+
+@pytest.fixture(scope='module')
+def launched(ros2_overlay):
+    """Both arms' launches side by side (each on its own domain); {arm: future of _launch_and_settle}."""
+    with ThreadPoolExecutor(len(ARM_SECTIONS)) as pool:
+        return {arm: pool.submit(_launch_and_settle, ros2_overlay, arm) for arm in sorted(ARM_SECTIONS)}
+
+
+@pytest.mark.parametrize('arm', sorted(ARM_SECTIONS))
+def test_launch_file_drives_the_real_controller_manager_in_joint_order(launched, arm):
+    """The launch of ``arm`` (the ``launched`` fixture): the spawners activated both controllers, the
+    servo's efforts come back in its joint order, the arm rests at its initial pose held against gravity."""
+    setup = ros2_control_setup(arm)
+    states, commands, out = launched[arm].result()
     assert 'Configured and activated joint_state_broadcaster' in out and \
         'Configured and activated effort_controller' in out, out[-3000:]
     js = states[-1]

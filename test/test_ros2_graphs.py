@@ -10,7 +10,6 @@ Skipped, with the reason, where rclpy does not import.
 """
 
 import json
-import random
 import signal
 import subprocess
 import sys
@@ -20,7 +19,7 @@ import numpy as np
 import pytest
 
 from proc_util import stop
-from ros2_util import requires_rclpy, ros2_env
+from ros2_util import fresh_domain, requires_rclpy, ros2_env
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_rclpy]
 
@@ -33,21 +32,18 @@ EXECUTION = ('vsa_cube_sim', 'module_bridge')
 REL_SPREAD = 0.005
 
 
-def _domain() -> int:
-    return random.SystemRandom().randint(1, 200)
-
-
-#: the demo options of these tests: a 2 s circle (the default is 4 s; the lockstep graph is
-#: quasi-static, so the period sets the run time, not the findings: all six claims hold at 2 s too)
-#: and no GIFs (rendering them is the demo's own business, test_viz_demo.py); the sweep is off
-PERIOD = 2.0
+#: the demo options of these tests: a 1 s circle (the default is 4 s; the lockstep graph is
+#: quasi-static, so the period sets the run time, not the findings: all six claims hold at 1 s too,
+#: and the comparison is between runs at the same period) and no GIFs (rendering them is the demo's
+#: own business, test_viz_demo.py); the sweep is off
+PERIOD = 1.0
 DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations')
 
 
 def run_demo(out, transport, *extra, timeout=800):
     """``vsa-cubebot demo --transport T DEMO_OPTIONS EXTRA`` into ``out``; its report.json. On timeout the
     demo gets SIGINT, so that it stops its nodes (they run in sessions of their own) before it exits."""
-    env = ros2_env(_domain())
+    env = ros2_env(fresh_domain())
     proc = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'demo', '--out', str(out), '--transport',
                              transport, *DEMO_OPTIONS, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env)
@@ -222,7 +218,7 @@ def loop_starter():
 
     def start(split):
         if split not in started:
-            domain = _domain()
+            domain = fresh_domain()
             started[split] = (domain, spawn(SIM, split[1], domain), spawn(SERVO, split[0], domain))
         return started[split]
 
@@ -290,7 +286,7 @@ def test_replay_on_rclpy_republishes_a_dds_bag_unchanged(dds_demo):
     from vsa_cubebot_control.transport.messages import PointStamped
     bag = next(t['bag'] for t in dds_demo['trials'] if t['name'] == 'optimal')
     want = extract.stamped_floats([m.data for m in BagReader(bag).messages(topics=['/vsa_cube_sim/pen_tip'])], 3)
-    domain = _domain()
+    domain = fresh_domain()
     probe = create_transport('replay_probe', backend='ros', domain_id=domain)
     got = []
     probe.create_subscription(PointStamped, '/vsa_cube_sim/pen_tip', lambda m: got.append(

@@ -6,17 +6,17 @@ reason, where ROS 2 or colcon is absent.
 """
 
 import os
-import random
 import signal
 import subprocess
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from proc_util import REPO, setup_py_nodes
-from ros2_util import overlay_env, requires_ros2
+from ros2_util import fresh_domain, overlay_env, requires_ros2
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_ros2]
 
@@ -27,10 +27,6 @@ PARAMS = {'trajectory_planner': 'circle_drawing.yaml', 'stiffness_optimizer': 'c
           'vsa_cube_sim': 'circle_drawing.yaml', 'cartesian_stiffness_servo': 'cartesian_stiffness_servo.yaml',
           'torque_arm_sim': 'torque_arm_sim.yaml', 'state_publisher': 'circle_drawing.yaml',
           'drawing_markers': 'circle_drawing.yaml', 'servo_markers': 'cartesian_stiffness_servo.yaml'}
-
-
-def _domain():
-    return random.SystemRandom().randint(1, 200)
 
 
 def ros2_cli(env, *args, timeout=60):
@@ -89,17 +85,18 @@ def test_colcon_installs_executables_config_launch_and_docs(ros2_overlay):
 
 
 def test_ros2_pkg_executables_lists_every_node(ros2_overlay):
-    res = ros2_cli(overlay_env(ros2_overlay, _domain()), 'pkg', 'executables', PKG)
+    res = ros2_cli(overlay_env(ros2_overlay, fresh_domain()), 'pkg', 'executables', PKG)
     assert res.returncode == 0, res.stderr
     listed = {line.split()[1] for line in res.stdout.splitlines() if line.startswith(PKG + ' ')}
     assert listed == setup_py_nodes() | {'vsa-cubebot'}, res.stdout
-    prefix = ros2_cli(overlay_env(ros2_overlay, _domain()), 'pkg', 'prefix', PKG).stdout.strip()
+    prefix = ros2_cli(overlay_env(ros2_overlay, fresh_domain()), 'pkg', 'prefix', PKG).stdout.strip()
     assert Path(prefix) == share(ros2_overlay).parent.parent        # the overlay, not the checkout
 
 
-@pytest.mark.slow
-def test_ros2_run_starts_every_node_with_its_installed_parameter_file(ros2_overlay):
-    env = overlay_env(ros2_overlay, _domain())
+def run_every_node(ros2_overlay):
+    """``ros2 run`` of every node with its installed parameter file, until ``ros2 node list`` lists them
+    all; then SIGINT; {node: (exit code, output)}."""
+    env = overlay_env(ros2_overlay, fresh_domain())
     root = share(ros2_overlay)
     procs = {node: start(env, 'run', PKG, node, '--ros-args', '--params-file', str(root / 'config' / PARAMS[node]))
              for node in sorted(setup_py_nodes())}
@@ -108,12 +105,7 @@ def test_ros2_run_starts_every_node_with_its_installed_parameter_file(ros2_overl
         assert all(p.poll() is None for p in procs.values()), {n: p.poll() for n, p in procs.items()}
     finally:
         results = {node: stop_group(p) for node, p in procs.items()}
-    for node, (code, out) in results.items():
-        assert code == 0, f'{node}: exit {code}\n{out[-3000:]}'
-        assert 'started on the ros transport' in out, f'{node}: {out[-2000:]}'   # auto = rclpy under ros2 run
-        assert 'Traceback' not in out, f'{node}: {out[-3000:]}'
-    servo_out = results['cartesian_stiffness_servo'][1]
-    assert 'servo cycle: compiled' in servo_out, servo_out[-2000:]     # the installed kernel is the one used
+    return results
 
 
 class _Probe:
@@ -137,7 +129,7 @@ def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check)
     (type, QoS)) until ``enough(msgs)`` (180 s at most), the launch must still run and list every
     one of ``nodes``, then ``check(msgs)``. The launch stops cleanly, with no traceback; returns
     its output."""
-    domain = _domain()
+    domain = fresh_domain()
     env = overlay_env(ros2_overlay, domain)
     launch = start(env, 'launch', PKG, launch_file)
     probe = _Probe(domain)
@@ -157,11 +149,12 @@ def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check)
     return out
 
 
-@pytest.mark.slow
-def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
+CIRCLE_NODES = ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'module_bridge', 'vsa_cube_sim')
+
+
+def launch_circle_drawing(ros2_overlay):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Bool, JointState, JointTrajectory, PointStamped
-    nodes = ('trajectory_planner', 'stiffness_optimizer', 'preset_lookup', 'module_bridge', 'vsa_cube_sim')
 
     def check(msgs):
         # the pen moves along the circle and stays on the paper (the launch's default reference height)
@@ -171,19 +164,15 @@ def test_ros2_launch_circle_drawing_runs_the_graph(ros2_overlay):
         plan = msgs['/circle/preset_trajectory'][-1]
         assert len(plan.points) == 100 and any('stiffness_preset' in n for n in plan.joint_names)
 
-    out = _launch_and_observe(
+    return _launch_and_observe(
         ros2_overlay, 'circle_drawing.launch.py',
         {'/circle/preset_trajectory': (JointTrajectory, QoS.PLAN), '/vsa_cube_sim/pen_tip': (PointStamped, QoS.STREAM),
          '/vsa_cube_sim/in_contact': (Bool, QoS.STREAM), '/joint_states': (JointState, QoS.STREAM)},
         lambda msgs: msgs['/circle/preset_trajectory'] and len(msgs['/vsa_cube_sim/pen_tip']) > 200
-        and msgs['/joint_states'], nodes, check)
-    assert 'deprecated' not in out.lower(), out[-3000:]
-    for node in nodes:
-        assert f'[{node}]: started on the ros transport' in out, node
+        and msgs['/joint_states'], CIRCLE_NODES, check)
 
 
-@pytest.mark.slow
-def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(ros2_overlay):
+def launch_servo(ros2_overlay):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
 
@@ -191,10 +180,43 @@ def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(ros2_overlay):
         taus = np.array([m.data for m in msgs['/effort_controller/commands'][-100:]])
         assert taus.shape[1] == 7 and np.all(np.isfinite(taus)) and np.abs(taus).max() > 10.0   # holds gravity
 
-    _launch_and_observe(
+    return _launch_and_observe(
         ros2_overlay, 'cartesian_stiffness_servo.launch.py',
         {'/effort_controller/commands': (Float64MultiArray, QoS.STREAM),
          '/cartesian_stiffness_servo/current_pose': (PoseStamped, QoS.STREAM)},
         lambda msgs: len(msgs['/effort_controller/commands']) > 200
         and len(msgs['/cartesian_stiffness_servo/current_pose']) > 20,
         ('cartesian_stiffness_servo', 'torque_arm_sim'), check)
+
+
+@pytest.fixture(scope='module')
+def ran(ros2_overlay):
+    """``ros2 run`` of every node and ``ros2 launch`` of both launch files, side by side (each on its own
+    domain: most of each is waiting for start-up and discovery); {name: future of its result}."""
+    jobs = {'run': run_every_node, 'circle_drawing': launch_circle_drawing, 'servo': launch_servo}
+    with ThreadPoolExecutor(len(jobs)) as pool:
+        return {name: pool.submit(job, ros2_overlay) for name, job in jobs.items()}
+
+
+@pytest.mark.slow
+def test_ros2_run_starts_every_node_with_its_installed_parameter_file(ran):
+    results = ran['run'].result()
+    for node, (code, out) in results.items():
+        assert code == 0, f'{node}: exit {code}\n{out[-3000:]}'
+        assert 'started on the ros transport' in out, f'{node}: {out[-2000:]}'   # auto = rclpy under ros2 run
+        assert 'Traceback' not in out, f'{node}: {out[-3000:]}'
+    servo_out = results['cartesian_stiffness_servo'][1]
+    assert 'servo cycle: compiled' in servo_out, servo_out[-2000:]     # the installed kernel is the one used
+
+
+@pytest.mark.slow
+def test_ros2_launch_circle_drawing_runs_the_graph(ran):
+    out = ran['circle_drawing'].result()
+    assert 'deprecated' not in out.lower(), out[-3000:]
+    for node in CIRCLE_NODES:
+        assert f'[{node}]: started on the ros transport' in out, node
+
+
+@pytest.mark.slow
+def test_ros2_launch_cartesian_stiffness_servo_closes_the_loop(ran):
+    ran['servo'].result()     # _launch_and_observe's checks: commands hold gravity, finite; a clean stop
