@@ -6,7 +6,10 @@ they add to CI is the time pytest spends in them -- setup + call + teardown of e
 colcon overlay and the module graphs included -- i.e. the sum of their JUnit durations; collecting
 the suite is not counted (CI collects it anyway). The wall time of the run is printed beside it, and
 the load average before and after (on a shared machine both grow with the load), and the CPU time
-of pytest and all its children, which does not (a quiet machine's floor: CPU time / CPUs).
+of pytest and all its children, which does not (a quiet machine's floor: CPU time / CPUs), in total
+and per test file (this file is also a pytest plugin, ``-p bench_ros2_tests``, that adds up each
+test's CPU time: pytest's own and that of the processes reaped meanwhile, so a module's node
+processes count in the test whose teardown stops them).
 
     bash tools/with_ros2.sh .venv/bin/python bench/bench_ros2_tests.py [PYTEST ARGS ...]   # or: make test-ros2-time
 """
@@ -25,15 +28,41 @@ REPO = Path(__file__).resolve().parent.parent
 GOAL_S = 180.0
 
 
+CPU_FILE_ENV = 'VSA_BENCH_CPU_FILE'
+
+
+def _cpu_s() -> float:
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+_cpu_at_start = {}
+
+
+def pytest_runtest_logstart(nodeid, location):
+    """(plugin) CPU time when a test's setup starts."""
+    _cpu_at_start[nodeid] = _cpu_s()
+
+
+def pytest_runtest_logfinish(nodeid, location):
+    """(plugin) Append ``file<TAB>CPU seconds`` of the test, setup to teardown, to $VSA_BENCH_CPU_FILE."""
+    path = os.environ.get(CPU_FILE_ENV)
+    if path and nodeid in _cpu_at_start:
+        with open(path, 'a') as f:
+            f.write(f'{Path(nodeid.split("::")[0]).name}\t{_cpu_s() - _cpu_at_start.pop(nodeid):.3f}\n')
+
+
 def main(argv) -> int:
     if not os.environ.get('ROS_DISTRO'):   # source ROS 2 first (as make test does), else the tests skip
         return subprocess.call(['bash', str(REPO / 'tools' / 'with_ros2.sh'), sys.executable, *sys.argv])
     env = dict(os.environ)
-    env['PYTHONPATH'] = os.pathsep.join([str(REPO)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env['PYTHONPATH'] = os.pathsep.join([str(REPO), str(REPO / 'bench')] +
+                                        [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     with tempfile.TemporaryDirectory() as tmp:
         junit = Path(tmp) / 'ros2.xml'
-        cmd = [sys.executable, '-m', 'pytest', '-m', 'ros2', '-q', '-p', 'no:cacheprovider', f'--junitxml={junit}',
-               '--durations=15', *argv]
+        env[CPU_FILE_ENV] = str(Path(tmp) / 'cpu.tsv')
+        cmd = [sys.executable, '-m', 'pytest', '-m', 'ros2', '-q', '-p', 'no:cacheprovider', '-p', 'bench_ros2_tests',
+               f'--junitxml={junit}', '--durations=15', *argv]
         load0 = os.getloadavg()
         print(f'running: {" ".join(cmd[2:])}  (load average {load0[0]:.1f} {load0[1]:.1f} {load0[2]:.1f}, '
               f'{os.cpu_count()} CPUs)', flush=True)
@@ -53,11 +82,16 @@ def main(argv) -> int:
             per_file[Path(path).name] += float(case.get('time', 0.0))
             kind = next((c.tag for c in case if c.tag in ('failure', 'error', 'skipped')), 'passed')
             outcome[kind] += 1
+        cpu_per_file = defaultdict(float)
+        cpu_file = Path(env[CPU_FILE_ENV])
+        for line in (cpu_file.read_text().splitlines() if cpu_file.is_file() else []):
+            name, seconds = line.split('\t')
+            cpu_per_file[name] += float(seconds)
     total = sum(per_file.values())
     print()
-    print(f'{"test file":<34} {"seconds":>8}')
+    print(f'{"test file":<34} {"seconds":>8} {"CPU s":>8}')
     for name, seconds in sorted(per_file.items(), key=lambda kv: -kv[1]):
-        print(f'{name:<34} {seconds:>8.1f}')
+        print(f'{name:<34} {seconds:>8.1f} {cpu_per_file.get(name, float("nan")):>8.1f}')
     print(f'{"sum of test durations":<34} {total:>8.1f}   goal <= {GOAL_S:.0f} s: {"met" if total <= GOAL_S else "NOT met"}'
           f' ({total / GOAL_S:.2f}x the goal)')
     print(f'{"wall time of pytest -m ros2":<34} {wall:>8.1f}   (collection of the whole suite included; '

@@ -43,6 +43,11 @@ requires_ros2 = pytest.mark.skipif(bool(ROS2_CLI_MISSING or RCLPY_MISSING),
 requires_rclpy = pytest.mark.skipif(bool(RCLPY_MISSING), reason=RCLPY_MISSING)
 
 
+#: held while a thread creates or shuts down an in-test dds node (the Python Cyclone DDS bindings
+#: register topic types process-wide: two threads creating topics at once failed with
+#: ``DDS_RETCODE_ERROR ... upon initialisation of a cyclonedds.topic.Topic``)
+DDS_SETUP_LOCK = threading.Lock()
+
 _DOMAINS_GIVEN = set()
 _DOMAINS_LOCK = threading.Lock()
 

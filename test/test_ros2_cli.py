@@ -23,7 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 import yaml
 from proc_util import REPO, stop
-from ros2_util import (RCLPY_MISSING, NodeGroup, Ros2Call, assert_no_rmw_warnings, fresh_domain, on_each,
+from ros2_util import (DDS_SETUP_LOCK, RCLPY_MISSING, NodeGroup, Ros2Call, assert_no_rmw_warnings, fresh_domain, on_each,
                        requires_ros2, ros2_env)
 
 from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
@@ -171,9 +171,10 @@ def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
     from vsa_cubebot_control.transport.messages import PoseStamped
 
     def check(graph):
-        probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
         stamps = []
-        probe.create_subscription(PoseStamped, HZ_TOPIC, lambda m: stamps.append(time.monotonic()), QoS.STREAM)
+        with DDS_SETUP_LOCK:
+            probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
+            probe.create_subscription(PoseStamped, HZ_TOPIC, lambda m: stamps.append(time.monotonic()), QoS.STREAM)
         try:
             assert probe.spin_until(lambda: len(stamps) > 1, 60), 'no pose from the servo'
             t0 = stamps[-1]
@@ -183,7 +184,8 @@ def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
                 'average rate' in line for line in graph.hz_lines[n0:]) or time.monotonic() > t0 + 90, 95)
         finally:
             err = graph.stop_hz()
-            probe.shutdown()
+            with DDS_SETUP_LOCK:
+                probe.shutdown()
         out = ''.join(graph.hz_lines)
         assert_no_rmw_warnings(err, 'ros2 topic hz')
         rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', out)]
@@ -313,10 +315,11 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
 
     def check(graph):
-        probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
         poses, commands = [], []
-        probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
-        probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
+        with DDS_SETUP_LOCK:
+            probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
+            probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
+            probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
         try:
             assert probe.spin_until(lambda: len(poses) > 20 and len(commands) > 20, 30), 'no pose / commands'
             start = poses[-1].pose
@@ -342,7 +345,8 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
             assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
                 (tau_before, tau_after)
         finally:
-            probe.shutdown()
+            with DDS_SETUP_LOCK:
+                probe.shutdown()
     on_both(graphs, check)
 
 

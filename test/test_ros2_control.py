@@ -15,7 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 from proc_util import REPO
-from ros2_util import fresh_domain, overlay_env, requires_ros2
+from ros2_util import DDS_SETUP_LOCK, fresh_domain, overlay_env, requires_ros2
 from test_ros2_packaging import start, stop_group
 
 from vsa_cubebot_control.config_files import read_yaml
@@ -59,12 +59,13 @@ def _launch_and_settle(ros2_overlay, arm):
     from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, String
     setup = ros2_control_setup(arm)
     domain = fresh_domain()
-    bus = create_transport('ros2_control_probe', backend='dds', domain_id=domain)
-    description = bus.create_publisher(String, '/robot_description', QoS.PLAN)
-    description.publish(String(data=setup.urdf.read_text()))
     states, commands = [], []
-    bus.create_subscription(JointState, '/joint_states', states.append, QoS.STREAM)
-    bus.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
+    with DDS_SETUP_LOCK:
+        bus = create_transport('ros2_control_probe', backend='dds', domain_id=domain)
+        description = bus.create_publisher(String, '/robot_description', QoS.PLAN)
+        description.publish(String(data=setup.urdf.read_text()))
+        bus.create_subscription(JointState, '/joint_states', states.append, QoS.STREAM)
+        bus.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
     launch = start(overlay_env(ros2_overlay, domain), 'launch', 'vsa_cubebot_control', 'ros2_control_servo.launch.py',
                    f'arm:={arm}', 'description:=none')
     try:
@@ -81,7 +82,8 @@ def _launch_and_settle(ros2_overlay, arm):
                     f'{commands[-1].data if commands else None}, last effort {states[-1].effort if states else None}')
     finally:
         _code, out = stop_group(launch)
-        bus.shutdown()
+        with DDS_SETUP_LOCK:
+            bus.shutdown()
     return states, commands, out
 
 

@@ -13,15 +13,11 @@ Other nodes on rclpy: test_ros2_graphs.py (vsa_cube_sim, servo, torque_arm_sim) 
 test_ros2_packaging.py (`ros2 run` of every node). Skipped, with the reason, without rclpy.
 """
 
-import random
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
-from proc_util import REPO, stop_together
-from ros2_util import RclpyObserver, requires_rclpy, ros2_env
+from proc_util import REPO
+from ros2_util import NodeGroup, RclpyObserver, on_each, requires_rclpy
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_rclpy]
 
@@ -37,15 +33,9 @@ class Side:
 
     def __init__(self, backend):
         self.backend = backend
-        self.domain = random.SystemRandom().randint(1, 200)
-        env = ros2_env(self.domain)
-        self.procs = {}
-        for node in NODES:
-            extra = ['-p', 'use_sim_time:=true'] if node == 'module_bridge' else []
-            self.procs[node] = subprocess.Popen(
-                [sys.executable, '-m', f'vsa_cubebot_control.nodes.{node}', '--transport', backend,
-                 '--params-file', PARAMS, '--ros-args', *extra], env=env, stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+        self.nodes = NodeGroup(backend, {node: ['--params-file', PARAMS, '--ros-args'] + (
+            ['-p', 'use_sim_time:=true'] if node == 'module_bridge' else []) for node in NODES})
+        self.domain = self.nodes.domain
         self.observer = RclpyObserver(self.domain, f'observer_{backend}')
         self.node = self.observer.node
 
@@ -61,7 +51,7 @@ class Side:
 
     def close(self):
         self.observer.close()
-        return stop_together(self.procs)
+        return self.nodes.close()
 
 
 @pytest.fixture(scope='module')
@@ -77,9 +67,7 @@ def sides():
         with ThreadPoolExecutor(len(both)) as pool:   # both sides' shutdowns overlap
             results = dict(zip(both, pool.map(lambda s: s.close(), both.values())))
         for backend, per_node in results.items():
-            for node, (code, _out, err) in per_node.items():
-                assert code == 0, f'{node} on {backend}: {err[-2000:]}'
-                assert 'Traceback' not in err, f'{node} on {backend}: {err[-3000:]}'
+            both[backend].nodes.assert_clean(per_node)
 
 
 def endpoints(side, node):
@@ -128,10 +116,12 @@ def test_latched_plans_reach_a_late_joiner_once_with_the_same_numbers(sides):
     from vsa_cubebot_control.transport import messages as m
     kinds = {'/circle/equilibrium_trajectory': m.JointTrajectory, '/circle/desired_path': m.Path,
              '/circle/stiffness_trajectory': m.JointTrajectory, '/circle/preset_trajectory': m.JointTrajectory}
-    for side in sides.values():
-        assert side.spin_until(lambda s=side: all(s.node.count_publishers(t) for t in PLANS), 60)
+    def joiners(side):    # each side on its own thread (its own rclpy context): side by side
+        assert side.spin_until(lambda: all(side.node.count_publishers(t) for t in PLANS), 60)
+        return {topic: late_joiner(side, kind, topic) for topic, kind in kinds.items()}
+    got = on_each(sides, joiners)
     for topic, kind in kinds.items():
-        ros, dds = late_joiner(sides['ros'], kind, topic), late_joiner(sides['dds'], kind, topic)
+        ros, dds = got['ros'][topic], got['dds'][topic]
         assert len(ros) == len(dds) == 1, (topic, len(ros), len(dds))   # keep-last 1: only the last plan
         if kind is m.Path:
             a = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z] for p in ros[0].poses])
@@ -180,8 +170,8 @@ def test_use_sim_time_commands_follow_the_published_clock(sides):
     from rclpy.qos import QoSProfile
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.ros_backend import ros_qos
-    results = {}
-    for backend, side in sides.items():
+
+    def run(side):   # each side on its own thread (its own rclpy context): side by side
         got = []
         sub = side.node.create_subscription(JointTrajectory, '/vsa_cubes/command', got.append, ros_qos(QoS.COMMAND))
         pub = side.node.create_publisher(Clock, '/clock', QoSProfile(depth=1))
@@ -200,10 +190,11 @@ def test_use_sim_time_commands_follow_the_published_clock(sides):
             side.spin_until(lambda: False, 1.0)          # clock stopped: no tick, no command
             n_stopped = len(got) - n_running
             cmd_ns = [c.header.stamp.sec * 10**9 + c.header.stamp.nanosec for c in got]
-            results[backend] = (n_running, n_stopped, set(cmd_ns) <= set(stamps), min(cmd_ns, default=0))
+            return n_running, n_stopped, set(cmd_ns) <= set(stamps), min(cmd_ns, default=0)
         finally:
             side.node.destroy_subscription(sub)
             side.node.destroy_publisher(pub)
+    results = on_each(sides, run)
     for backend, (n_running, n_stopped, on_grid, first) in results.items():
         assert n_running >= 20, (backend, results)
         assert n_stopped == 0, (backend, results)
@@ -214,11 +205,11 @@ def test_diagnostics_report_the_same_statuses(sides):
     from diagnostic_msgs.msg import DiagnosticArray
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.ros_backend import ros_qos
-    seen = {}
-    for backend, side in sides.items():
+
+    def run(side):   # each side on its own thread (its own rclpy context): side by side
         statuses = {}
 
-        def on(msg, statuses=statuses):
+        def on(msg):
             for s in msg.status:
                 statuses[s.name] = (s.level, tuple(sorted(kv.key for kv in s.values)))
         sub = side.node.create_subscription(DiagnosticArray, '/diagnostics', on, ros_qos(QoS.STREAM))
@@ -227,6 +218,7 @@ def test_diagnostics_report_the_same_statuses(sides):
                                             'preset_lookup: presets'} <= set(statuses), 30), statuses
         finally:
             side.node.destroy_subscription(sub)
-        seen[backend] = {k: v for k, v in statuses.items() if not k.startswith('module_bridge')}
+        return {k: v for k, v in statuses.items() if not k.startswith('module_bridge')}
+    seen = on_each(sides, run)
     assert seen['ros'] == seen['dds']
     assert all(level == b'\x00' for level, _ in seen['ros'].values()), seen['ros']

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from proc_util import REPO, setup_py_nodes
-from ros2_util import fresh_domain, overlay_env, requires_ros2
+from ros2_util import DDS_SETUP_LOCK, fresh_domain, overlay_env, requires_ros2
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_ros2]
 
@@ -94,17 +94,28 @@ def test_ros2_pkg_executables_lists_every_node(ros2_overlay):
 
 
 def run_every_node(ros2_overlay):
-    """``ros2 run`` of every node with its installed parameter file, until ``ros2 node list`` lists them
-    all; then SIGINT; {node: (exit code, output)}."""
+    """``ros2 run`` of every node with its installed parameter file; each one is stopped (SIGINT) as soon
+    as ``ros2 node list`` lists it (so that the 1 kHz servo loop does not run on while the slower
+    starters come up); {node: (exit code, output)}."""
     env = overlay_env(ros2_overlay, fresh_domain())
     root = share(ros2_overlay)
     procs = {node: start(env, 'run', PKG, node, '--ros-args', '--params-file', str(root / 'config' / PARAMS[node]))
              for node in sorted(setup_py_nodes())}
+    results = {}
     try:
-        wait_for_nodes(env, procs)
-        assert all(p.poll() is None for p in procs.values()), {n: p.poll() for n, p in procs.items()}
+        deadline = time.monotonic() + 180
+        while len(results) < len(procs) and time.monotonic() < deadline:
+            res = ros2_cli(env, 'node', 'list', '--no-daemon', '--spin-time', '1')
+            listed = {line.strip() for line in res.stdout.splitlines() if line.strip()}
+            for node, proc in procs.items():
+                if node not in results and f'/{node}' in listed:
+                    assert proc.poll() is None, f'{node} listed but exited {proc.poll()}'
+                    results[node] = stop_group(proc)
+        assert len(results) == len(procs), f'not in `ros2 node list` after 180 s: {sorted(set(procs) - set(results))}'
     finally:
-        results = {node: stop_group(p) for node, p in procs.items()}
+        for node, proc in procs.items():
+            if node not in results:
+                results[node] = stop_group(proc)
     return results
 
 
@@ -113,7 +124,8 @@ class _Probe:
 
     def __init__(self, domain):
         from vsa_cubebot_control.transport import create_transport
-        self.t = create_transport('launch_probe', backend='ros', domain_id=domain)
+        with DDS_SETUP_LOCK:   # (two launches' probes start side by side)
+            self.t = create_transport('launch_probe', backend='ros', domain_id=domain)
         self.msgs = {}
 
     def listen(self, kind, topic, qos):
@@ -142,7 +154,8 @@ def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check)
         wait_for_nodes(env, nodes)
         check(probe.msgs)
     finally:
-        probe.t.shutdown()
+        with DDS_SETUP_LOCK:
+            probe.t.shutdown()
         code, out = stop_group(launch)
     assert code == 0, out[-3000:]
     assert 'Traceback' not in out, out[-3000:]
