@@ -36,7 +36,7 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-_cpu_at_start = {}
+_cpu_at_start, _cpu_per_test = {}, []
 
 
 def pytest_runtest_logstart(nodeid, location):
@@ -45,11 +45,17 @@ def pytest_runtest_logstart(nodeid, location):
 
 
 def pytest_runtest_logfinish(nodeid, location):
-    """(plugin) Append ``file<TAB>CPU seconds`` of the test, setup to teardown, to $VSA_BENCH_CPU_FILE."""
+    """(plugin) The test's CPU time, setup to teardown."""
+    if nodeid in _cpu_at_start:
+        _cpu_per_test.append((Path(nodeid.split('::')[0]).name, _cpu_s() - _cpu_at_start.pop(nodeid)))
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """(plugin) ``file<TAB>CPU seconds`` per test into $VSA_BENCH_CPU_FILE."""
     path = os.environ.get(CPU_FILE_ENV)
-    if path and nodeid in _cpu_at_start:
-        with open(path, 'a') as f:
-            f.write(f'{Path(nodeid.split("::")[0]).name}\t{_cpu_s() - _cpu_at_start.pop(nodeid):.3f}\n')
+    if path:
+        from vsa_cubebot_control.output_files import atomic_write_text
+        atomic_write_text(path, ''.join(f'{name}\t{seconds:.3f}\n' for name, seconds in _cpu_per_test))
 
 
 def main(argv) -> int:

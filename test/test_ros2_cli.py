@@ -337,17 +337,21 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
 
             def moved():
                 return poses[-1].pose.position.x - start.position.x > 0.02
+            n0 = len(poses)
             ok = probe.spin_until(lambda: moved() and pub.done(), 90)
             pub.result(timeout=30)
             assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
-                                                       f'towards a target 0.05 m away')
+                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since)')
             tau_after = list(commands[-1].data)
             assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
                 (tau_before, tau_after)
         finally:
             with DDS_SETUP_LOCK:
                 probe.shutdown()
-    on_both(graphs, check)
+    # one graph after the other: with both servo loops and their probes at once, a loaded 2-core machine
+    # stalled the rclpy loop (no pose for 2 minutes) in one run
+    for backend, graph in graphs.items():
+        on_both({backend: graph}, check)
 
 
 # ---------------------------------------------------------------- USER_DATA next to a real rclpy node
