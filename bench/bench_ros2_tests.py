@@ -6,7 +6,8 @@ they add to CI is the time pytest spends in them -- setup + call + teardown of e
 colcon overlay and the module graphs included -- i.e. the sum of their JUnit durations; collecting
 the suite is not counted (CI collects it anyway). The wall time of the run is printed beside it, and
 the load average before and after (on a shared machine both grow with the load), and the CPU time
-of pytest and all its children, which does not (a quiet machine's floor: CPU time / CPUs), in total
+of pytest and all its children, which grows less (a quiet machine's floor: CPU time / CPUs; it still grows
+with the wall time, since the nodes' loops spin for as long as a graph runs), in total
 and per test file (this file is also a pytest plugin, ``-p bench_ros2_tests``, that adds up each
 test's CPU time: pytest's own and that of the processes reaped meanwhile, so a module's node
 processes count in the test whose teardown stops them).
@@ -102,7 +103,7 @@ def main(argv) -> int:
           f' ({total / GOAL_S:.2f}x the goal)')
     print(f'{"wall time of pytest -m ros2":<34} {wall:>8.1f}   (collection of the whole suite included; '
           f'pytest says {float(suite.get("time", 0)):.1f} s)')
-    print(f'{"CPU time (user + sys)":<34} {cpu:>8.1f}   of pytest and every node / CLI process it started: load-independent;'
+    print(f'{"CPU time (user + sys)":<34} {cpu:>8.1f}   of pytest and every node / CLI process it started (the nodes\' loops: per second of wall time);'
           f' on {os.cpu_count()} idle CPUs the run needs at least {cpu / (os.cpu_count() or 1):.0f} s')
     print(f'outcomes: {dict(outcome)}; load average before {load0[0]:.1f}, after {load1[0]:.1f} '
           f'(1 min), {load1[1]:.1f} (5 min) on {os.cpu_count()} CPUs')
