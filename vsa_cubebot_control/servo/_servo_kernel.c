@@ -22,6 +22,9 @@
 #include <string.h>
 
 #define NMAX 7
+#define SNAP 1e-12             /* command_filter.SNAP */
+#define SNAP_STIFFNESS 1e-9    /* command_filter.SNAP_STIFFNESS */
+#define NS_MIN_PIVOT_RATIO 1e-10   /* null_space.MIN_PIVOT_RATIO */
 
 enum { OK = 0, BAD_INPUT = 1, SINGULAR_LOG = 2, ELBOW_UNHEALTHY = 3, NOT_POSDEF = 4, NOT_FINITE = 5 };
 
@@ -293,11 +296,123 @@ static int log3(const double *R, double *w)
     return 0;
 }
 
+/* Pinocchio's exp3 (src/spatial/explog.hxx): R = exp([v]x). */
+static void exp3(const double *v, double *R)
+{
+    const double eps = 2.220446049250313e-16;
+    const double prec = sqrt(sqrt(eps));      /* TaylorSeriesExpansion<double>::precision<3>() = eps^(1/4) */
+    double t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + eps * eps;
+    double t = sqrt(t2), st = sin(t), ct = cos(t);
+    double a2 = t > prec ? (1.0 - ct) / t2 : 0.5 - t2 / 24.0;
+    double a1 = t > prec ? st / t : 1.0 - t2 / 6.0;
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            R[i * 3 + j] = a2 * v[i] * v[j];
+    R[1] -= a1 * v[2];
+    R[3] += a1 * v[2];
+    R[2] += a1 * v[1];
+    R[6] -= a1 * v[1];
+    R[5] -= a1 * v[0];
+    R[7] += a1 * v[0];
+    ct = t > prec ? ct : 1.0 - t2 / 2.0;
+    R[0] += ct;
+    R[4] += ct;
+    R[8] += ct;
+}
+
+/* Step fraction of a first-order lag (command_filter._gain): tau 0 -> 1. */
+static double lag_gain(double dt, double tau)
+{
+    return tau == 0.0 ? 1.0 : -expm1(-dt / tau);
+}
+
+/* Path parameter one cycle further (command_filter.CommandFilter._advance). */
+static double advance(double s, double dt, double tau, double rate, double length)
+{
+    double step = lag_gain(dt, tau) * (1.0 - s);
+    if (length > 0.0 && step * length > rate * dt)
+        step = rate * dt / length;
+    s += step;
+    return ((1.0 - s) * length <= SNAP || s >= 1.0) ? 1.0 : s;
+}
+
+/* Null-space torque tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 (null_space.torque_fast), added to out;
+ * -1 (nothing added) when M or J M^-1 J^T is not positive definite or J M^-1 J^T's squared Cholesky
+ * pivots span more than 1 / NS_MIN_PIVOT_RATIO (near a singularity: the term is dropped). */
+static int null_space_torque(const double *M, const double *J, const double *t0, double *out, int n)
+{
+    double L[NMAX * NMAX], X[NMAX * 7], Y[6 * 7], L6[36], z[6];
+    if (cholesky(M, L, n))
+        return -1;
+    for (int k = 0; k < 7; k++) {          /* columns of X = M^-1 [J^T, tau_0] */
+        double col[NMAX];
+        for (int c = 0; c < n; c++)
+            col[c] = k < 6 ? J[k * n + c] : t0[c];
+        chol_solve(L, col, n);
+        for (int c = 0; c < n; c++)
+            X[c * 7 + k] = col[c];
+    }
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 7; j++) {
+            double s = 0.0;
+            for (int c = 0; c < n; c++)
+                s += J[i * n + c] * X[c * 7 + j];
+            Y[i * 7 + j] = s;
+        }
+    double A6[36];
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 6; j++)
+            A6[i * 6 + j] = Y[(i > j ? i : j) * 7 + (i > j ? j : i)];   /* lower triangle, as LAPACK reads it */
+    if (cholesky(A6, L6, 6))
+        return -1;
+    double dmin = INFINITY, dmax = 0.0;
+    for (int i = 0; i < 6; i++) {
+        double d = L6[i * 6 + i] * L6[i * 6 + i];
+        dmin = d < dmin ? d : dmin;
+        dmax = d > dmax ? d : dmax;
+    }
+    if (!(dmin >= NS_MIN_PIVOT_RATIO * dmax))
+        return -1;
+    for (int i = 0; i < 6; i++)
+        z[i] = Y[i * 7 + 6];
+    chol_solve(L6, z, 6);
+    for (int c = 0; c < n; c++) {
+        double s = 0.0;
+        for (int k = 0; k < 6; k++)
+            s += J[k * n + c] * z[k];
+        out[c] += t0[c] - s;
+    }
+    return 0;
+}
+
+/* Kop = V diag(2 zeta sqrt(max(w, 0))) V^T for K = V diag(w) V^T (servo._apply_stiffness, law 8). */
+static void operational_damping(const double *K, double zeta, double *Kop)
+{
+    double lam[6], W[36], f[6];
+    jacobi_eigen(K, lam, W, 6);
+    for (int k = 0; k < 6; k++)
+        f[k] = 2.0 * zeta * sqrt(lam[k] > 0.0 ? lam[k] : 0.0);
+    for (int i = 0; i < 6; i++)
+        for (int j = 0; j < 6; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 6; k++)
+                s += W[i * 6 + k] * f[k] * W[j * 6 + k];
+            Kop[i * 6 + j] = s;
+        }
+}
+
 /* ------------------------------------------------------------------ the kernel object */
 enum { P_DATA_J, P_R_PAR, P_T_PAR, P_G, P_M, P_NLE, P_S, P_E, P_W, P_TAU, P_WRENCH, P_P, P_R, P_LAST_Q,
        P_LAST_RAW, P_RAW, P_ELBOW, NPERS };
 enum { A_Q, A_QDOT, A_KP, A_KV, A_KOP, A_KCD, A_TLIM, A_RLIM, A_PD, A_RD, A_PRE, A_TOOL, A_QLO, A_QHI, A_VMAX,
-       A_QD, A_BIN, A_BOUT, A_LRAW, NARGS };
+       A_QD, A_BIN, A_BOUT, A_LRAW, A_NSK, A_NSD, A_NSR, A_JLLO, A_JLHI, A_JLK, A_JLD, A_FP, A_PC, A_RC, A_POUT,
+       A_ROUT, A_FK, A_KC, A_KOUT, A_KOPOUT, NARGS };
+/* the command filter's state buffers (command_filter.py): the target path ... */
+enum { FP_P0 = 0, FP_DP = 3, FP_LEN = 6, FP_R0 = 7, FP_W = 16, FP_ANGLE = 19, FP_SP = 20, FP_SR = 21, FP_SIZE = 22 };
+/* ... and the stiffness path */
+enum { FK_K0 = 0, FK_D = 36, FK_RATIO = 72, FK_REL = 73, FK_S = 74, FK_SIZE = 75 };
+/* bits of the cycle's feature flags */
+enum { F_POSE_ARRIVED = 1, F_STIFFNESS_ARRIVED = 2, F_NULL_SPACE_DROPPED = 4 };
 
 typedef struct {
     PyObject_HEAD
@@ -468,14 +583,22 @@ static PyObject *Kernel_reset(Kernel *self, PyObject *unused)
 
 /* cycle(law, q, qdot, t, Kp, kv, Kop, Kcd, torque_limit, rate_limit, max_translation, max_rotation,
  *       p_d, R_d, tool_frame, plain, pre, tool, q_lo, q_hi, v_max, ks, kd, jsd, zeta, elbow_target,
- *       q_d, B_in, B_out, recompute_B, limit_now)
- * -> int code (nothing changed: run the Python path) or (clamped, saturated mask, rate mask). */
+ *       q_d, B_in, B_out, recompute_B, limit_now,
+ *       ns_on, ns_k, ns_d, ns_rest, jl_on, jl_lo, jl_hi, jl_k, jl_d,
+ *       pose_state or None, dt, target_tau, velocity_limit, angular_velocity_limit, p_c, R_c, p_out, R_out,
+ *       stiffness_state or None, stiffness_tau, K_c, K_out, Kop_out or None)
+ * -> int code (nothing changed: run the Python path) or
+ *    (clamped, saturated mask, rate mask, joint-limit mask, feature flags F_*).
+ * Null-space stiffness (ns_on; needs data.M) and joint-limit avoidance (jl_on) add their torques to
+ * the law's; a pose / stiffness state (command_filter.py's path, FP_* / FK_*) moves the applied target
+ * / stiffness one cycle of dt s toward p_c, R_c / K_c (written to p_out, R_out / K_out and the state's
+ * path parameters on success); Kop_out: law (8)'s damping recomputed from this cycle's stiffness. */
 static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
 {
     const int n = self->n;
     int err = 0;
-    if (nargs != 31) {
-        PyErr_SetString(PyExc_TypeError, "cycle() takes 31 arguments");
+    if (nargs != 54) {
+        PyErr_SetString(PyExc_TypeError, "cycle() takes 54 arguments");
         return NULL;
     }
     long law = PyLong_AsLong(args[0]);
@@ -526,6 +649,90 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
     if (!isfinite(t))
         return PyLong_FromLong(BAD_INPUT);
+
+    /* --- features (issue 15): null space, joint limits, command filter */
+    long ns_on = PyLong_AsLong(args[31]), jl_on = PyLong_AsLong(args[35]);
+    double fdt = get_double(args[41], &err), tau_t = get_double(args[42], &err);
+    double vlim = get_double(args[43], &err), wlim = get_double(args[44], &err);
+    double tau_k = get_double(args[50], &err);
+    int pose_f = args[40] != Py_None, stiff_f = args[49] != Py_None, kop_f = args[53] != Py_None;
+    if (err || PyErr_Occurred())
+        return NULL;
+    if (ns_on && (arg_get(&A[A_NSK], args[32], 0, "ns_k", 1, n, 0) < 0
+                  || arg_get(&A[A_NSD], args[33], 0, "ns_d", 1, n, 0) < 0
+                  || arg_get(&A[A_NSR], args[34], 0, "ns_rest", 1, n, 0) < 0))
+        return NULL;
+    if (jl_on && (arg_get(&A[A_JLLO], args[36], 0, "jl_lo", 1, n, 0) < 0
+                  || arg_get(&A[A_JLHI], args[37], 0, "jl_hi", 1, n, 0) < 0
+                  || arg_get(&A[A_JLK], args[38], 0, "jl_k", 1, n, 0) < 0
+                  || arg_get(&A[A_JLD], args[39], 0, "jl_d", 1, n, 0) < 0))
+        return NULL;
+    if (pose_f && (arg_get(&A[A_FP], args[40], 1, "pose_state", 1, FP_SIZE, 0) < 0
+                   || arg_get(&A[A_PC], args[45], 0, "p_c", 1, 3, 0) < 0
+                   || arg_get(&A[A_RC], args[46], 0, "R_c", 2, 3, 3) < 0
+                   || arg_get(&A[A_POUT], args[47], 1, "p_out", 1, 3, 0) < 0
+                   || arg_get(&A[A_ROUT], args[48], 1, "R_out", 2, 3, 3) < 0))
+        return NULL;
+    if (stiff_f && (arg_get(&A[A_FK], args[49], 1, "stiffness_state", 1, FK_SIZE, 0) < 0
+                    || arg_get(&A[A_KC], args[51], 0, "K_c", 2, 6, 6) < 0
+                    || arg_get(&A[A_KOUT], args[52], 1, "K_out", 2, 6, 6) < 0))
+        return NULL;
+    if (kop_f && arg_get(&A[A_KOPOUT], args[53], 1, "Kop_out", 2, 6, 6) < 0)
+        return NULL;
+    long fflags = 0;
+    double pd[3], Rd[9], sp = 0.0, sR = 0.0;
+    if (pose_f) {                 /* CommandFilter.step_pose */
+        const Arg *F = &A[A_FP];
+        double len = at1(F, FP_LEN), angle = at1(F, FP_ANGLE);
+        sp = advance(at1(F, FP_SP), fdt, tau_t, vlim, len);
+        sR = advance(at1(F, FP_SR), fdt, tau_t, wlim, angle);
+        if (sp == 1.0 && sR == 1.0) {
+            fflags |= F_POSE_ARRIVED;
+            for (int k = 0; k < 3; k++)
+                pd[k] = at1(&A[A_PC], k);
+            load2(&A[A_RC], Rd, 3, 3);
+        } else {
+            double wv[3], E[9];
+            for (int k = 0; k < 3; k++) {
+                pd[k] = at1(F, FP_P0 + k) + sp * at1(F, FP_DP + k);
+                wv[k] = sR * at1(F, FP_W + k);
+            }
+            exp3(wv, E);
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < 3; j++) {
+                    double s = 0.0;
+                    for (int k = 0; k < 3; k++)
+                        s += at1(F, FP_R0 + i * 3 + k) * E[k * 3 + j];
+                    Rd[i * 3 + j] = s;
+                }
+        }
+    } else {
+        for (int k = 0; k < 3; k++)
+            pd[k] = at1(&A[A_PD], k);
+        load2(&A[A_RD], Rd, 3, 3);
+    }
+    double Kp[36], sK = 0.0;
+    if (stiff_f) {                /* CommandFilter.step_stiffness */
+        const Arg *F = &A[A_FK];
+        double ratio = at1(F, FK_RATIO), rel = at1(F, FK_REL), s = at1(F, FK_S);
+        double step = lag_gain(fdt, tau_k) * (1.0 - s);
+        if (ratio > 0.0 && step * ratio > fdt)
+            step = fdt / ratio;
+        s += step;
+        if ((1.0 - s) * rel <= SNAP_STIFFNESS || s >= 1.0) {
+            fflags |= F_STIFFNESS_ARRIVED;
+            load2(&A[A_KC], Kp, 6, 6);
+        } else {
+            for (int k = 0; k < 36; k++)
+                Kp[k] = at1(F, FK_K0 + k) + s * at1(F, FK_D + k);
+        }
+        sK = s;
+    } else {
+        load2(&A[A_KP], Kp, 6, 6);
+    }
+    double Kop_new[36];
+    if (kop_f)                    /* servo._apply_stiffness: law (8)'s damping from this cycle's stiffness */
+        operational_damping(Kp, zeta, Kop_new);
 
     /* --- tool pose and Jacobian (kinematics: Kinematics.update) */
     const Arg *P = self->p;
@@ -617,10 +824,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
 
     /* --- pose error x_d - x (pose_error.py), clamp (Limits.clamp_error), Jacobian in the error frame */
-    double pd[3], Rd[9], e[6], Rerr[9];
-    for (int k = 0; k < 3; k++)
-        pd[k] = at1(&A[A_PD], k);
-    load2(&A[A_RD], Rd, 3, 3);
+    double e[6], Rerr[9];
     double dp[3] = {pd[0] - p[0], pd[1] - p[1], pd[2] - p[2]};
     for (int i = 0; i < 3; i++)
         for (int j = 0; j < 3; j++) {
@@ -724,8 +928,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
 
     /* --- the law (laws.py), wrench = Kp e */
-    double Kp[36], w[6], g[NMAX], fbk[NMAX], Mm[NMAX * NMAX];
-    load2(&A[A_KP], Kp, 6, 6);
+    double w[6], g[NMAX], fbk[NMAX], Mm[NMAX * NMAX];
     for (int i = 0; i < 6; i++) {
         double s = 0.0;
         for (int k = 0; k < 6; k++)
@@ -734,7 +937,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
     for (int i = 0; i < n; i++)
         g[i] = at1(&P[P_G], i);
-    int needs_M = law == 2 || law == 8 || law == 11;
+    int needs_M = law == 2 || law == 8 || law == 11 || ns_on;
     if (needs_M)
         for (int i = 0; i < n; i++)
             for (int j = i; j < n; j++)
@@ -821,7 +1024,10 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
             }
         if (cholesky(A6, L6, 6))
             return PyLong_FromLong(NOT_POSDEF);
-        load2(&A[A_KOP], Kop, 6, 6);
+        if (kop_f)
+            memcpy(Kop, Kop_new, sizeof Kop);
+        else
+            load2(&A[A_KOP], Kop, 6, 6);
         damped_wrench(Je, v, Kop, w, f, n);
         chol_solve(L6, f, 6);
         double tn[NMAX];
@@ -885,10 +1091,33 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
             x += self->fc[i] * tanh(v[i] / self->vs) + self->fb[i] * v[i];
         else if (self->friction == 2)
             x += self->fa[i] / (1.0 + exp(-self->fb[i] * (v[i] + self->fc[i]))) - self->fd[i];
-        if (!isfinite(x))
-            return PyLong_FromLong(NOT_FINITE);
         raw[i] = x;
     }
+
+    /* --- null-space stiffness and joint-limit avoidance (servo._add_posture) */
+    if (ns_on) {
+        double t0[NMAX];
+        for (int i = 0; i < n; i++)
+            t0[i] = at1(&A[A_NSK], i) * (at1(&A[A_NSR], i) - q[i]) - at1(&A[A_NSD], i) * v[i];
+        if (null_space_torque(Mm, J, t0, raw, n))
+            fflags |= F_NULL_SPACE_DROPPED;
+    }
+    long jl_mask = 0;
+    if (jl_on)
+        for (int i = 0; i < n; i++) {
+            double x = q[i], lo = at1(&A[A_JLLO], i), hi = at1(&A[A_JLHI], i);
+            double k = at1(&A[A_JLK], i), d = at1(&A[A_JLD], i);
+            if (x < lo) {
+                raw[i] += k * (lo - x) - d * (v[i] < 0.0 ? v[i] : 0.0);
+                jl_mask |= 1L << i;
+            } else if (x > hi) {
+                raw[i] += -k * (x - hi) - d * (v[i] > 0.0 ? v[i] : 0.0);
+                jl_mask |= 1L << i;
+            }
+        }
+    for (int i = 0; i < n; i++)
+        if (!isfinite(raw[i]))
+            return PyLong_FromLong(NOT_FINITE);
 
     /* --- success: publish the cycle's quantities (state changes only from here on) */
     Arg *Pw = self->p;
@@ -910,12 +1139,33 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++)
                 *ptr2(&A[A_BOUT], i, j) = Bnew[i * n + j];
+    if (pose_f) {
+        Arg *F = &A[A_FP];
+        *ptr1(F, FP_SP) = sp;
+        *ptr1(F, FP_SR) = sR;
+        for (int k = 0; k < 3; k++) {
+            *ptr1(&A[A_POUT], k) = pd[k];
+            for (int j = 0; j < 3; j++)
+                *ptr2(&A[A_ROUT], k, j) = Rd[k * 3 + j];
+        }
+    }
+    if (stiff_f) {
+        *ptr1(&A[A_FK], FK_S) = sK;
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < 6; j++)
+                *ptr2(&A[A_KOUT], i, j) = Kp[i * 6 + j];
+    }
+    if (kop_f)
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < 6; j++)
+                *ptr2(&A[A_KOPOUT], i, j) = Kop_new[i * 6 + j];
     if (!limit_now)
-        return Py_BuildValue("ill", clamped, 0L, 0L);
+        return Py_BuildValue("illll", clamped, 0L, 0L, jl_mask, fflags);
     PyObject *flags = apply_limits(self, raw, t, &A[A_TLIM], &A[A_RLIM]);
     if (flags == NULL)
         return NULL;
-    PyObject *out = Py_BuildValue("iOO", clamped, PyTuple_GET_ITEM(flags, 0), PyTuple_GET_ITEM(flags, 1));
+    PyObject *out = Py_BuildValue("iOOll", clamped, PyTuple_GET_ITEM(flags, 0), PyTuple_GET_ITEM(flags, 1), jl_mask,
+                                  fflags);
     Py_DECREF(flags);
     return out;
 }

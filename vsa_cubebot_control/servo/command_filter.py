@@ -18,7 +18,9 @@ With a fixed command every step stays on the straight line (position, stiffness)
 parameter s in [0, 1] per quantity: x = x_0 + s (x_c - x_0), R = R_0 exp(s log(R_0^T R_c)), and
 each cycle s += min(a (1 - s), rate x dt / path length): a few float operations per cycle, the same
 numbers as the recursion above. A new command (or new filter settings) starts a new path from the
-applied value.
+applied value. The path and its parameters also sit in two flat float64 buffers (``pose_state``,
+``stiffness_state``, layouts :data:`POSE_STATE` and :data:`STIFFNESS_STATE`) that the compiled cycle
+(servo/kernel.py) advances in place: either path continues a transition the other began.
 
 Everything is off by default (T = 0, rates inf): the commanded values then apply at once, as
 without this filter. The filter holds no time source: the servo passes its cycle time.
@@ -37,6 +39,13 @@ from .parameters import PARAMETERS
 SNAP = 1e-12
 #: ... and stiffness entries, relative to the largest commanded entry
 SNAP_STIFFNESS = 1e-9
+#: the target path's buffer: p_0 (m), p_c - p_0 (m), its length (m), R_0 (row-major), w = log3(R_0^T R_c)
+#: (rad), |w| (rad), the path parameters s_p and s_R (the offsets in the compiled kernel's FP_*)
+POSE_STATE = {'p0': slice(0, 3), 'dp': slice(3, 6), 'length': 6, 'R0': slice(7, 16), 'w': slice(16, 19),
+              'angle': 19, 's_p': 20, 's_R': 21}
+#: the stiffness path's buffer: K_0 and K_c - K_0 (row-major, N/m, Nm/rad), the rate ratio (s), the
+#: relative size of the step and the path parameter s (FK_* in the kernel)
+STIFFNESS_STATE = {'K0': slice(0, 36), 'D': slice(36, 72), 'ratio': 72, 'size': 73, 's': 74}
 
 
 def _gain(dt: float, tau: float) -> float:
@@ -58,9 +67,9 @@ class CommandFilter:
         self.R_c: Optional[np.ndarray] = None
         self.K_c: Optional[np.ndarray] = None       # commanded stiffness (None: none pending)
         self._pose_path: Optional[tuple] = None     # (p_0, dp, length, R_0, w, angle) of the transition
-        self._s_p = self._s_R = 0.0
+        self.pose_state = np.zeros(22)              # the same path + s_p, s_R (POSE_STATE)
         self._stiffness_path: Optional[tuple] = None   # (K_0, D, rate ratio, relative size) of the transition
-        self._s_K = 0.0
+        self.stiffness_state = np.zeros(75)         # the same path + s (STIFFNESS_STATE)
         self._last_t: Optional[float] = None
         self._block = np.full((6, 6), math.inf)     # per-entry rate (N/m/s, Nm/rad/s, coupling)
         self._rate_limited = False
@@ -138,48 +147,73 @@ class CommandFilter:
         s += step
         return 1.0 if (1.0 - s) * length <= SNAP or s >= 1.0 else s
 
+    def pose_path(self, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """The running target path (started at the applied target (p, R) if none runs; a command must be
+        pending); returns :attr:`pose_state`."""
+        if self._pose_path is None:
+            dp = self.p_c - p
+            w = pin.log3(R.T @ self.R_c)             # rotation to go, in the applied frame
+            length, angle = math.sqrt(float(dp @ dp)), math.sqrt(float(w @ w))
+            self._pose_path = (p, dp, length, R, w, angle)
+            st = self.pose_state
+            st[0:3], st[3:6], st[6], st[7:16], st[16:19], st[19] = p, dp, length, R.reshape(-1), w, angle
+            st[20] = st[21] = 0.0
+        return self.pose_state
+
+    def arrive_pose(self):
+        """End the target transition: returns the commanded (p, R), which apply exactly from now on."""
+        out = self.p_c, self.R_c
+        self.p_c = self.R_c = self._pose_path = None
+        return out
+
     def step_pose(self, p: np.ndarray, R: np.ndarray, dt: float):
         """Applied target (p, R) one cycle of dt s further toward the commanded one; returns the new
         (p, R) (new arrays) or None when nothing is pending."""
         if self.p_c is None:
             return None
-        if self._pose_path is None:
-            dp = self.p_c - p
-            w = pin.log3(R.T @ self.R_c)             # rotation to go, in the applied frame
-            self._pose_path = (p, dp, math.sqrt(float(dp @ dp)), R, w, math.sqrt(float(w @ w)))
-            self._s_p = self._s_R = 0.0
+        st = self.pose_path(p, R)
         p0, dp, length, R0, w, angle = self._pose_path
-        self._s_p = self._advance(self._s_p, dt, self.target_time_constant, self.target_velocity_limit, length)
-        self._s_R = self._advance(self._s_R, dt, self.target_time_constant, self.target_angular_velocity_limit,
-                                  angle)
-        if self._s_p == 1.0 and self._s_R == 1.0:    # arrived: exactly the command from now on
-            out = self.p_c, self.R_c
-            self.p_c = self.R_c = self._pose_path = None
-            return out
-        return p0 + self._s_p * dp, R0 @ pin.exp3(self._s_R * w)
+        s_p = st[20] = self._advance(float(st[20]), dt, self.target_time_constant, self.target_velocity_limit,
+                                     length)
+        s_R = st[21] = self._advance(float(st[21]), dt, self.target_time_constant,
+                                     self.target_angular_velocity_limit, angle)
+        if s_p == 1.0 and s_R == 1.0:                # arrived: exactly the command from now on
+            return self.arrive_pose()
+        return p0 + s_p * dp, R0 @ pin.exp3(s_R * w)
 
-    def step_stiffness(self, K: np.ndarray, dt: float) -> Optional[np.ndarray]:
-        """Applied stiffness one cycle further toward the commanded one (a new SPD array), or None."""
-        if self.K_c is None:
-            return None
+    def stiffness_path(self, K: np.ndarray) -> np.ndarray:
+        """The running stiffness path (started at the applied K if none runs; a command must be pending);
+        returns :attr:`stiffness_state`."""
         if self._stiffness_path is None:
             D = self.K_c - K
             # the path's length in seconds at the rate limits: the largest |D_ij| / rate_ij
             ratio = float((np.abs(D) / self._block).max()) if self._rate_limited else 0.0
             size = float(np.abs(D).max()) / max(float(np.abs(self.K_c).max()), 1.0)
             self._stiffness_path = (K, D, ratio, size)
-            self._s_K = 0.0
+            st = self.stiffness_state
+            st[0:36], st[36:72], st[72], st[73], st[74] = K.reshape(-1), D.reshape(-1), ratio, size, 0.0
+        return self.stiffness_state
+
+    def arrive_stiffness(self) -> np.ndarray:
+        """End the stiffness transition: returns the commanded K, which applies exactly from now on."""
+        K = self.K_c
+        self.K_c = self._stiffness_path = None
+        return K
+
+    def step_stiffness(self, K: np.ndarray, dt: float) -> Optional[np.ndarray]:
+        """Applied stiffness one cycle further toward the commanded one (a new SPD array), or None."""
+        if self.K_c is None:
+            return None
+        st = self.stiffness_path(K)
         K0, D, ratio, size = self._stiffness_path
-        s = self._s_K
+        s = float(st[74])
         step = _gain(dt, self.stiffness_time_constant) * (1.0 - s)
         if ratio > 0.0 and step * ratio > dt:
             step = dt / ratio
         s += step
         if (1.0 - s) * size <= SNAP_STIFFNESS or s >= 1.0:
-            K_new = self.K_c
-            self.K_c = self._stiffness_path = None
-            return K_new
-        self._s_K = s
+            return self.arrive_stiffness()
+        st[74] = s
         return K0 + s * D
 
     def reset(self) -> None:

@@ -5,12 +5,17 @@ Pinocchio calls (``computeJointJacobians`` or ``computeAllTerms``, then
 ``computeGeneralizedGravity``) and one C call that reads Pinocchio's results through live numpy
 views of the servo's ``pin.Data`` and does the rest of the cycle: tool pose and Jacobian, pose
 error (Pinocchio's log3), error clamp, elbow row, the law, gravity and friction compensation, rate
-and torque limits. The same numbers as the pure-Python fast path and the reference path
-(``test/test_servo_fast_path.py``, 1e-12).
+and torque limits. The issue-15 features run in the same call: the command filter's cycle (target
+path with Pinocchio's exp3, stiffness path, law (8)'s damping of a changed stiffness), the
+null-space stiffness (its solves from data.M: ``crba`` is the one extra Pinocchio call, for laws
+that do not already call ``computeAllTerms``) and joint-limit avoidance; the URDF effort cap is in
+the torque limits. The same numbers as the pure-Python fast path and the reference path
+(``test/test_servo_fast_path.py``, ``test/test_servo_null_space.py``, 1e-12).
 
 Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
-no elbow target yet), a new IK target (law 2), a non-finite, non-physical or stale state, a
-rotation error near pi, an unhealthy elbow parameterisation, a failing law, a non-finite torque.
+no elbow target yet), a new IK target (law 2, also every cycle of a filtered target transition), a
+non-finite, non-physical or stale state, a rotation error near pi, an unhealthy elbow
+parameterisation, a failing law, a non-finite torque.
 The kernel only returns a code for those before it changes any state. In compiled mode every
 command, whichever path computed it, goes through the kernel's rate and torque limits, which hold
 the last command.
@@ -40,6 +45,8 @@ except ImportError as exc:          # not built (no compiler at install time): t
 ENV_VAR = 'VSA_CUBEBOT_KERNEL'
 KERNELS = ('auto', 'compiled', 'python')
 #: the kernel's law codes (the paper's equation numbers)
+#: the kernel's feature flags (F_* in _servo_kernel.c)
+POSE_ARRIVED, STIFFNESS_ARRIVED, NULL_SPACE_DROPPED = 1, 2, 4
 LAW_CODES = {'joint_stiffness': 2, 'jacobian_transpose': 6, 'augmented_jacobian_transpose': 7,
              'operational_space': 8, 'cartesian_damping': 9, 'dynamic_damping': 11}
 
@@ -133,8 +140,9 @@ class CompiledCycle:
         return (friction_terms is None or friction_terms[0] in ('viscous_coulomb', 'sigmoid')) \
             and _is_chain(servo.robot.model) and servo.n <= 7
 
-    def _flags(self, mask: int) -> np.ndarray:
-        if not mask:
+    def _flags(self, mask: int, shared: bool = True) -> np.ndarray:
+        """Per-joint flags of a bit mask (no bit set: the servo's shared read-only zeros if ``shared``)."""
+        if not mask and shared:
             return self.servo._no_flags
         return np.array([bool(mask & b) for b in self._bits])
 
@@ -152,9 +160,11 @@ class CompiledCycle:
         if s.p_d is None or (s.elbow is not None and s.elbow_target is None) or s.check_conditioning:
             return None
         code = LAW_CODES[law.name]
+        f, ns, jl = s.command_filter, s.null_space, s.joint_limits
+        pose_pending = f.p_c is not None
         q_d = None
         if code == 2:
-            if s._ik_version != s._target_version or s._q_d is None:
+            if s._ik_version != s._target_version or s._q_d is None or pose_pending:
                 return None
             q_d = s._q_d
         model, data = self._model, self._data
@@ -162,7 +172,23 @@ class CompiledCycle:
             pin.computeAllTerms(model, data, q, qdot)
         else:
             pin.computeJointJacobians(model, data, q)
+            if ns.active:
+                pin.crba(model, data, q)        # M for the null-space solves (upper triangle)
         pin.computeGeneralizedGravity(model, data, q)
+        # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
+        dt = 0.0 if f._last_t is None else max(t - f._last_t, 0.0)
+        if pose_pending:
+            pose_state, p_out, R_out = f.pose_path(s.p_d, s.R_d), np.empty(3), np.empty((3, 3))
+        else:
+            pose_state = p_out = R_out = None
+        stiffness_pending = f.K_c is not None
+        if stiffness_pending:
+            stiffness_state, K_out = f.stiffness_path(s.gains.Kp), np.empty((6, 6))
+        else:
+            stiffness_state = K_out = None
+        Kop_out = np.empty((6, 6)) if code == 8 and (stiffness_pending or s._damping_stale) else None
+        if ns.active and ns.rest is None:
+            ns.rest, ns._rest_list = q.copy(), None          # the posture of the first cycle
         count, recompute, B_in = 0, False, None
         if code == 11:
             count = getattr(law, '_count', 0) + 1
@@ -175,16 +201,44 @@ class CompiledCycle:
                           lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, s.p_d, s.R_d,
                           s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
                           g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
-                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend)
+                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend,
+                          ns.active, ns.stiffness, ns.damping, ns.rest, jl.active, jl._lo, jl._hi, jl.stiffness,
+                          jl.damping, pose_state, dt, f.target_time_constant, f.target_velocity_limit,
+                          f.target_angular_velocity_limit, f.p_c, f.R_c, p_out, R_out, stiffness_state,
+                          f.stiffness_time_constant, f.K_c, K_out, Kop_out)
         if r.__class__ is int:
             return None
-        clamped, sat, rate = r
+        clamped, sat, rate, jl_mask, flags = r
+        f._last_t = t
+        if pose_pending:                        # the applied target moved (or arrived)
+            s.p_d, s.R_d = f.arrive_pose() if flags & POSE_ARRIVED else (p_out, R_out)
+            s._target_version += 1
+        if stiffness_pending:                   # servo._apply_stiffness(lazy=True)
+            g.Kp = f.arrive_stiffness() if flags & STIFFNESS_ARRIVED else K_out
+            s._damping_stale = True
+        if Kop_out is not None:
+            g.operational_damping = Kop_out
+            s._damping_stale = False
+        st = s.status
+        if ns.active:
+            dropped = bool(flags & NULL_SPACE_DROPPED)
+            s.null_space_drops += dropped
+            st.null_space_dropped = dropped
+        else:
+            st.null_space_dropped = False
+        if jl.active:                           # JointLimitAvoidance.torque's bookkeeping
+            if jl_mask:
+                jl.inside, jl._was_inside = self._flags(jl_mask, False), True
+            elif jl._was_inside:
+                jl.inside, jl._was_inside = np.zeros(self._n, bool), False
+            st.joint_limits = jl.inside
+        elif st.joint_limits.any():
+            st.joint_limits = np.zeros(self._n, bool)
         if code == 11:
             law._count = 0 if recompute else count
             if recompute:
                 law.B = self._B
         self.cycles += 1
-        st = s.status
         st.time = t
         st.mode, st.reason = 'servo', ''
         st.error_clamped = bool(clamped)
@@ -196,7 +250,7 @@ class CompiledCycle:
         s._last_q = self._last_q
         kin.p, kin.R = self._p, self._R
         if blend:
-            return self._limit(s._blend_fast(self._raw.copy(), t), t)
+            return self._limit(s._blend(self._raw.copy(), t), t)     # (raw has the posture terms)
         st.blending = False
         st.saturated = self._flags(sat) if sat else s._no_flags
         st.rate_limited = self._flags(rate) if rate else s._no_flags

@@ -11,7 +11,10 @@ one-dimensional self-motion.
 
 :meth:`NullSpaceStiffness.torque` is the plain reference (N formed explicitly);
 :meth:`NullSpaceStiffness.torque_fast` the same torque through Cholesky solves (no inverse, no
-n x n product), for the servo's fast path.
+n x n product), for the servo's fast path (the compiled cycle, servo/_servo_kernel.c, does the same
+solves). Near a singularity of J (J M^-1 J^T not positive definite, or its squared Cholesky pivots
+spanning more than 1 / :data:`MIN_PIVOT_RATIO`, so that its condition number exceeds 1e10) both
+return None: the servo drops the null-space term for that cycle and keeps the main law.
 """
 
 from typing import Optional
@@ -21,6 +24,16 @@ from scipy.linalg import lapack
 
 from ..errors import InputError
 from .parameters import PARAMETERS
+
+#: the null-space term is dropped when the smallest squared Cholesky pivot of J M^-1 J^T is below this
+#: times the largest (a lower bound of its condition number above 1 / this)
+MIN_PIVOT_RATIO = 1e-10
+
+
+def _well_conditioned(L: np.ndarray) -> bool:
+    """A Cholesky factor's squared pivots span at most 1 / MIN_PIVOT_RATIO."""
+    d = np.diag(L) ** 2
+    return bool(d.min() >= MIN_PIVOT_RATIO * d.max())
 
 
 class NullSpaceStiffness:
@@ -72,18 +85,26 @@ class NullSpaceStiffness:
         t0 -= self.damping * qdot
         return t0
 
-    def torque(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> np.ndarray:
-        """Reference: N tau_0 with N = I - J^T Lambda J M^-1 formed explicitly (Nm)."""
+    def torque(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> Optional[np.ndarray]:
+        """Reference: N tau_0 with N = I - J^T Lambda J M^-1 formed explicitly (Nm); None near a
+        singularity (see the module doc)."""
         t0 = self._tau0(q, qdot)
-        Minv = np.linalg.inv(M)
-        Lam = np.linalg.inv(J @ Minv @ J.T)
+        try:
+            np.linalg.cholesky(M)
+            Minv = np.linalg.inv(M)
+            A = J @ Minv @ J.T
+            if not _well_conditioned(np.linalg.cholesky(0.5 * (A + A.T))):
+                return None
+        except np.linalg.LinAlgError:
+            return None
+        Lam = np.linalg.inv(A)
         N = np.eye(self.n) - J.T @ Lam @ J @ Minv
         np.dot(N, t0, out=self.tau)
         return self.tau
 
-    def torque_fast(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> np.ndarray:
+    def torque_fast(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> Optional[np.ndarray]:
         """:meth:`torque` as tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 from one Cholesky factor of M
-        (tau_0 in plain floats; 6 LAPACK / BLAS calls)."""
+        (tau_0 in plain floats; 6 LAPACK / BLAS calls); None near a singularity."""
         if self.rest is None:
             self.rest = q.copy()
             self._rest_list = self.rest.tolist()
@@ -93,12 +114,12 @@ class NullSpaceStiffness:
               zip(self._k, self._rest_list, q.tolist(), self._d, qdot.tolist())]
         L, info = lapack.dpotrf(M, lower=1)
         if info != 0:
-            raise np.linalg.LinAlgError(f'joint inertia matrix not positive definite (dpotrf info {info})')
+            return None                                                 # M not positive definite
         X, _ = lapack.dpotrs(L, np.column_stack((J.T, t0)), lower=1)   # [M^-1 J^T, M^-1 tau_0]
         Y = J @ X                                                       # [J M^-1 J^T, J M^-1 tau_0]
-        _, z, info = lapack.dposv(Y[:, :6], Y[:, 6], lower=1)
-        if info != 0:
-            raise np.linalg.LinAlgError(f'J M^-1 J^T not positive definite (dposv info {info})')
+        L6, z, info = lapack.dposv(Y[:, :6], Y[:, 6], lower=1)
+        if info != 0 or not _well_conditioned(L6):
+            return None                                                 # J (nearly) singular
         tau = np.array(t0)
         tau -= J.T @ z
         return tau

@@ -119,6 +119,7 @@ class ServoStatus:
     self_motion: Optional[SelfMotionStatus] = None
     time: float = float('nan')
     joint_limits: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # per joint, inside the margin
+    null_space_dropped: bool = False  # the null-space term was dropped this cycle (J near a singularity)
 
 
 class JointStateMapper:
@@ -177,8 +178,8 @@ class CartesianStiffnessServo:
         ``torque_limit`` None: the URDF effort limits; ``fallback_damping`` None: the joint damping;
         ``effort_cap``: cap torque limits at the URDF effort limits (the node's
         ``cap_torque_at_effort_limit``; off here, so that experiments may use wider limits);
-        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), which runs
-        while the command filter, null-space stiffness and joint-limit avoidance are off."""
+        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), command filter,
+        null-space stiffness and joint-limit avoidance included."""
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -192,6 +193,8 @@ class CartesianStiffnessServo:
         #: null-space stiffness toward a rest posture and joint-limit avoidance (off by default)
         self.null_space = NullSpaceStiffness(n)
         self.joint_limits = JointLimitAvoidance(robot)
+        #: cycles whose null-space term was dropped (J near a singularity, see null_space.py)
+        self.null_space_drops = 0
         #: torque limits capped at these (the URDF effort limits with ``effort_cap``, else inf)
         self.effort_cap = np.full(n, np.inf)
         self.torque_limit_capped = np.zeros(n, bool)
@@ -607,10 +610,8 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if (self._compiled is not None and not self._python_features() and self.active
-                and self._ramp is None and self.p_d is not None):
-            # (held, ramping the stiffness at activation, or a filter / null-space / joint-limit
-            # feature on: the Python path below, which has them all)
+        if self._compiled is not None and self.active and self._ramp is None and self.p_d is not None:
+            # (held or ramping the stiffness at activation: the Python path below)
             tau = self._compiled.step(q, qdot, t, state_time, received_time)
             if tau is not None:
                 return tau
@@ -660,13 +661,6 @@ class CartesianStiffnessServo:
         else:
             status.mode, status.reason = 'servo', ''
         return self._limit(raw, t)
-
-    def _python_features(self) -> bool:
-        """A feature the compiled cycle does not cover is on: the command filter, null-space stiffness or
-        joint-limit avoidance (their cycles run in Python, fast or reference path)."""
-        f = self.command_filter
-        return (self.null_space.active or self.joint_limits.active or f.filters_target or f.filters_stiffness
-                or f.p_c is not None or f.K_c is not None)
 
     def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
@@ -735,9 +729,16 @@ class CartesianStiffnessServo:
     def _add_posture(self, out: np.ndarray, cycle: Cycle, fast: bool) -> None:
         """Add the null-space stiffness and the joint-limit torques (when on) to ``out`` in place."""
         ns, jl = self.null_space, self.joint_limits
+        dropped = False
         if ns.active:
             torque = ns.torque_fast if fast else ns.torque
-            out += torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+            tau = torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+            if tau is None:                            # J near a singularity: this cycle without the term
+                dropped = True
+                self.null_space_drops += 1
+            else:
+                out += tau
+        self.status.null_space_dropped = dropped
         if jl.active:
             tau = jl.torque(cycle.q, cycle.qdot)
             if tau is not None:
