@@ -11,9 +11,12 @@ times the plain reference path (``fast=False``). The paper needed 50-60 ms for B
 
 Issue 15 rows (``+filt``, ``+ns``, ``+jl``, ``+all``): the same cycle with the command filter in
 transition every cycle (target and stiffness, time constants 1 s so that neither arrives), the
-null-space stiffness on (the law then needs M: its bare kernels are the ones with computeAllTerms),
-joint-limit avoidance with a margin that puts one joint inside it, or all three. ``--no-features``
-skips them.
+null-space stiffness on, joint-limit avoidance with a margin that puts one joint inside it, or all
+three, with the URDF effort cap on in every feature row. They run in the compiled cycle like the
+plain rows. The null-space term needs M: its bare kernels add ``crba`` (M, what the compiled cycle
+calls) for laws that do not already call ``computeAllTerms``; the Cholesky solves on M and J M^-1 J^T
+are the servo's own work (inside the measured cycle, not in the bare reference). Law (2) with a target
+in transition solves the IK of a new target every cycle (Python path). ``--no-features`` skips them.
 """
 
 import argparse
@@ -57,13 +60,21 @@ def _time_pair(fn_a, fn_b, qs, vs):
     return a / 1000.0, b / 1000.0
 
 
-def bare_calls(robot, inertia: bool):
+def bare_calls(robot, inertia: bool, mass_matrix: bool = False):
     """The Pinocchio kernels a law needs, called bare: FK + Jacobians + tip frame + gravity
-    (laws without M), plus computeAllTerms (M, nle) for laws with M."""
+    (laws without M), plus crba (M) with ``mass_matrix`` (the null-space stiffness), or
+    computeAllTerms (M, nle) for laws with M."""
     model, data, tip = robot.model, robot.new_data(), robot.tip_frame_id
 
     def light(q, v, i):
         pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacement(model, data, tip)
+        pin.getFrameJacobian(model, data, tip, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeGeneralizedGravity(model, data, q)
+
+    def light_m(q, v, i):
+        pin.computeJointJacobians(model, data, q)
+        pin.crba(model, data, q)
         pin.updateFramePlacement(model, data, tip)
         pin.getFrameJacobian(model, data, tip, pin.LOCAL_WORLD_ALIGNED)
         pin.computeGeneralizedGravity(model, data, q)
@@ -73,7 +84,7 @@ def bare_calls(robot, inertia: bool):
         pin.updateFramePlacement(model, data, tip)
         pin.getFrameJacobian(model, data, tip, pin.LOCAL_WORLD_ALIGNED)
         pin.computeGeneralizedGravity(model, data, q)
-    return heavy if inertia else light
+    return heavy if inertia else light_m if mass_matrix else light
 
 
 def enable(servo, setup, features, q0) -> None:
@@ -124,7 +135,7 @@ def main(argv=None) -> int:
                 servo = CartesianStiffnessServo(setup.robot, algorithm=name, stiffness=[5000] * 3 + [500] * 3,
                                                 joint_damping=setup.joint_damping, friction=setup.compensation,
                                                 torque_limit=[1e5] * 7, fast=fast,
-                                                kernel=path if fast else 'auto')
+                                                kernel=path if fast else 'auto', effort_cap=bool(feat))
                 if every > 1:
                     servo.set_damping_update_cycles(every)
                 features = FEATURES.get(feat, ())
@@ -137,7 +148,7 @@ def main(argv=None) -> int:
 
                 def cycle(q, v, i, servo=servo):
                     servo.step(q, v, i * 0.001)
-                bare = bare_calls(setup.robot, cls.needs_inertia or cls.needs_nle or 'null_space' in features)
+                bare = bare_calls(setup.robot, cls.needs_inertia or cls.needs_nle, 'null_space' in features)
                 _time_pair(bare, cycle, qs[:300], vs[:300])                      # warm-up
                 tb, t = _time_pair(bare, cycle, qs, vs)
                 med, p99, ref = float(np.median(t)), float(np.percentile(t, 99)), float(np.median(tb))
@@ -148,7 +159,9 @@ def main(argv=None) -> int:
                 met = 'yes' if ratio <= GOAL_RATIO else 'NO'
                 if path == default:
                     verdicts.append(f'{arm_name} {label}: {ratio:.2f} (goal <= {GOAL_RATIO:.0f}) {met}')
-                shown = 'python' if features and fast else path       # the features run the Python cycle
+                shown = servo.kernel if fast else path
+                if servo._compiled is not None and servo._compiled.cycles < len(qs) // 2:
+                    shown = 'python*'                      # compiled servo, cycles on the Python path
                 print(f'{arm_name:6} {label:40} {shown:9} {med:7.1f} {p99:7.1f} {ref:8.1f} '
                       f'{ratio:6.2f} {"<=" + format(GOAL_RATIO, ".0f"):>5} {met if path == default else "":>4} '
                       f'{format(goal, ".0f") if goal else "-":>8} {format(med / goal, ".2f") if goal else "-":>7}',
@@ -156,8 +169,12 @@ def main(argv=None) -> int:
     print('bare: computeJointJacobians + updateFramePlacement + getFrameJacobian + computeGeneralizedGravity '
           '(laws without M); the same with computeAllTerms for computeJointJacobians (laws with M)')
     print('B/7: B of (11) recomputed every 7th cycle (~53 ms at 133 Hz, the paper\'s update interval)')
-    print('+filt: target + stiffness filter in transition every cycle; +ns: null-space stiffness (bare with M); '
-          '+jl: joint-limit avoidance, one joint inside the margin; +all: the three together')
+    print('+filt: target + stiffness filter in transition every cycle; +ns: null-space stiffness (bare + crba, '
+          'or computeAllTerms for laws with M; the solves on M and J M^-1 J^T are in the cycle, not in bare); '
+          '+jl: joint-limit avoidance, one joint inside the margin; +all: the three together; the URDF effort cap '
+          'on in every + row')
+    print('python*: the compiled servo ran most cycles on the Python path (law (2): a filtered target is a new '
+          'IK target every cycle)')
     print('paper: B of (11) alone took 50-60 ms per update on the 1990 NIST testbed')
     print('paths: compiled = the C kernel (servo/kernel.py, the default where built), python = the pure-Python fast '
           'path (kernel=python), reference = fast=False (the test oracle)')

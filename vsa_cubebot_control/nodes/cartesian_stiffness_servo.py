@@ -395,6 +395,7 @@ class CartesianStiffnessServoNode:
                   ('saturated_joints', ' '.join(j for j, s in zip(self.joints, st.saturated) if s)),
                   ('rate_limited_joints', ' '.join(j for j, s in zip(self.joints, st.rate_limited) if s)),
                   ('joint_limit_joints', ' '.join(j for j, s in zip(self.joints, st.joint_limits) if s)),
+                  ('null_space_dropped_cycles', self.servo.null_space_drops),
                   ('filtering', ' '.join(w for w, on in (('target', self.servo.command_filter.p_c is not None),
                                                          ('stiffness', self.servo.command_filter.K_c is not None))
                                          if on)),
