@@ -56,3 +56,4 @@ cartesian_stiffness_servo:
     joint_limit_damping: [0.0]      # Nm s/rad
     cap_torque_at_effort_limit: true   # torque_limit capped at the URDF effort limits
     activation_ramp_s: 0.5          # s: on lifecycle activate the stiffness ramps 0 -> commanded (smoothstep)
+    deactivation_ramp_s: 0.0        # s: on lifecycle deactivate the torque ramps law -> hold (0: hold at once)

@@ -218,3 +218,87 @@ def test_deactivate_holds_with_gravity_and_damping(arms, arm_name):
         np.testing.assert_allclose(tau, _hold_torque(arm, q, v), atol=1e-9)
     held = max(np.linalg.norm(x - rec.p[0]) for x in rec.p)
     assert held < 1e-3, f'drifted {held * 1e3:.2f} mm while held'
+
+
+# ---------------------------------------------------------------- deactivate through a torque ramp
+def test_deactivate_ramps_the_torque_into_the_hold_on_the_smoothstep(arms):
+    """Arm standing still, 1 cm target offset (the law's torque is not the hold torque): over
+    deactivation_ramp_s each command is (1 - s) x the law's (a twin servo that stays active) + s x
+    gravity - damping, s the smoothstep; then the servo holds ('inactive'), exactly the hold torque."""
+    arm = arms['panda']
+    servos = [CartesianStiffnessServo(arm.robot, stiffness=[4000.0] * 3 + [400.0] * 3, joint_damping=arm.joint_damping,
+                                      torque_rate_limit=math.inf) for _ in range(2)]
+    q, v = np.array(arm.configurations['figure3'], dtype=float), np.full(7, 0.02)
+    for s in servos:
+        s.step(q, v, 0.0)
+        p, R = s.current_pose()
+        s.set_target(p + [0.0, 0.0, 0.01], R)
+        s.step(q, v, 0.001)
+    ramped, twin = servos
+    ramped.set_parameter('deactivation_ramp_s', 0.4)
+    ramped.deactivate()
+    for t in np.linspace(0.002, 0.6, 300):
+        tau, law = ramped.step(q, v, t), twin.step(q, v, t)
+        u = min(max((t - 0.002) / 0.4, 0.0), 1.0)
+        s = 3 * u ** 2 - 2 * u ** 3
+        np.testing.assert_allclose(tau, (1 - s) * law + s * _hold_torque(arm, q, v), rtol=0, atol=1e-9)
+        if u < 1.0:
+            assert ramped.status.mode == 'servo' and 'deactivating' in ramped.status.reason and ramped.active
+        elif ramped.status.mode == 'inactive':
+            assert not ramped.active
+    assert ramped.status.mode == 'inactive' and not ramped.active
+    assert np.abs(law - _hold_torque(arm, q, v)).max() > 1.0     # there was something to ramp
+
+
+@pytest.mark.parametrize('arm_name', ARMS)
+def test_deactivate_with_a_ramp_has_no_torque_step(arms, arm_name):
+    """Settled under an unmodelled payload (the law's spring carries it, the hold does not): deactivate
+    at once lets the torque step by the payload's share in one cycle; with deactivation_ramp_s = 0.3 s
+    the largest change per cycle is < 1/4 of that, and the servo ends in the hold, exactly gravity +
+    damping."""
+    arm = arms[arm_name]
+    payload = {'k1607': 40.0, 'panda': 10.0}[arm_name]
+    peaks = {}
+    for ramp in (0.0, 0.3):
+        sim, servo, period = _setup(arm, ramp=0.2, push=0.0)
+        servo.kin.update(sim.q)
+        sim.torque_offset = servo.kin.J.T @ np.array([0.0, 0.0, -payload, 0.0, 0.0, 0.0])
+        loop = ControlLoop(sim, servo.step, period)
+        servo.activate()
+        loop.run(1.0)                              # settled, the spring carrying the payload
+        rec = Recorder(servo)
+        loop.run(0.01, rec)                        # a few cycles before
+        servo.set_parameter('deactivation_ramp_s', ramp)
+        servo.deactivate()
+        loop.run(0.33, rec)                        # (then the payload, no longer carried, pulls the arm down)
+        peaks[ramp] = rec.steps().max()
+        assert rec.mode[-1] == 'inactive'
+        assert ('servo' in rec.mode[11:]) == (ramp > 0)     # ramping: still the law's share, mode servo
+        held = [(q, v, tau) for q, v, tau, mode in zip(rec.q, rec.v, rec.tau, rec.mode) if mode == 'inactive']
+        assert len(held) >= 3
+        for q, v, tau in held:
+            np.testing.assert_allclose(tau, _hold_torque(arm, q, v), atol=1e-9)
+    print(f'  {arm_name}: largest torque change per cycle at deactivate {peaks[0.0]:.3f} Nm at once, '
+          f'{peaks[0.3]:.3f} Nm with a 0.3 s ramp')
+    assert peaks[0.3] < 0.25 * peaks[0.0], peaks
+
+
+def test_deactivation_ramp_is_checked_and_activate_cancels_it(arms):
+    arm = arms['k1607']
+    servo = CartesianStiffnessServo(arm.robot)
+    with pytest.raises(InputError, match='deactivation_ramp_s'):
+        servo.set_parameter('deactivation_ramp_s', -0.5)
+    with pytest.raises(InputError, match='deactivation_ramp_s'):
+        servo.deactivate(math.nan)
+    q, v = arm.configurations['figure3'], np.zeros(7)
+    servo.step(q, v, 0.0)
+    servo.deactivate(1.0)
+    servo.step(q, v, 0.001)
+    assert servo.status.mode == 'servo' and servo.active
+    servo.activate()                               # back before the ramp ended: servoing, no ramp-down
+    servo.step(q, v, 0.002)
+    servo.step(q, v, 2.0)
+    assert servo.status.mode == 'servo' and servo.status.reason == ''
+    servo.deactivate(0.0)                          # 0: hold at once
+    servo.step(q, v, 2.001)
+    assert servo.status.mode == 'inactive'

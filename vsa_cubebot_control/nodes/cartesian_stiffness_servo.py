@@ -204,7 +204,7 @@ class CartesianStiffnessServoNode:
 
     def _on_deactivate(self, _previous: int) -> bool:
         with self._lock:
-            self.servo.hold()
+            self.servo.deactivate()                # hold, through deactivation_ramp_s
         return True
 
     def _on_cleanup(self, _previous: int) -> bool:

@@ -123,4 +123,6 @@ PARAMETERS = ParameterTable('cartesian_stiffness_servo', (
           'alone: off)'),
     Param('activation_ramp_s', 0.5, 'lifecycle activate: the stiffness ramps from 0 to the commanded one over '
           'this time (smoothstep; 0 = at once)', 's', range=(0.0, 60.0)),
+    Param('deactivation_ramp_s', 0.0, 'lifecycle deactivate: the torque ramps from the law\'s into the gravity + '
+          'damping hold over this time (smoothstep; 0 = hold at once)', 's', range=(0.0, 60.0)),
 ))

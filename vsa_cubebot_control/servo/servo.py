@@ -232,6 +232,8 @@ class CartesianStiffnessServo:
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', _DEFAULT('activation_ramp_s'))
         self._ramp: Optional[StiffnessRamp] = None
         self._stiffness_scale = 1.0
+        self.deactivation_ramp_s = PARAMETERS.check('deactivation_ramp_s', _DEFAULT('deactivation_ramp_s'))
+        self._release: Optional[StiffnessRamp] = None   # deactivating: the torque ramps into the hold
         # cycle buffers
         self._e = np.zeros(6)
         self._cycle = Cycle(q=np.zeros(n), qdot=np.zeros(n), kin=self.kin, J=self.kin.J, e=self._e)
@@ -349,13 +351,30 @@ class CartesianStiffnessServo:
         """Time (s, >= 0) over which :meth:`activate` ramps the stiffness from 0 to the commanded one."""
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', seconds)
 
+    def set_deactivation_ramp(self, seconds) -> None:
+        """Time (s, >= 0; 0 = at once) over which :meth:`deactivate` ramps the torque into the hold."""
+        self.deactivation_ramp_s = PARAMETERS.check('deactivation_ramp_s', seconds)
+
     # ---------------------------------------------------------------- activation (managed node)
     def hold(self) -> None:
         """Stop servoing: every step commands gravity compensation + joint damping (the fallback
         torque, ``status.mode == 'inactive'``) until :meth:`activate`."""
         self.active = False
-        self._ramp = None
+        self._ramp = self._release = None
         self._stiffness_scale = 1.0
+
+    def deactivate(self, ramp_s=None) -> None:
+        """Lifecycle deactivate: :meth:`hold`, reached through a torque ramp. Over ``ramp_s`` (s; None:
+        ``deactivation_ramp_s``; 0: at once) each command is (1 - s) x the law's torque + s x the hold
+        torque (gravity compensation + joint damping), s the smoothstep of :mod:`.activation` from 0 at
+        the next step to 1, where the servo holds: neither the torque nor its rate jumps. While it
+        ramps, ``status.mode`` is 'servo' and ``status.reason`` says 'deactivating'."""
+        seconds = self.deactivation_ramp_s if ramp_s is None else PARAMETERS.check('deactivation_ramp_s', ramp_s)
+        if seconds == 0.0 or not self.active or self._last_raw is None:
+            self.hold()
+            return
+        self._ramp = None                      # (an activation ramp stops where it is)
+        self._release = StiffnessRamp(seconds)
 
     def activate(self) -> None:
         """Servo again: the target becomes the pose (and elbow angle, unless set explicitly) of the
@@ -368,6 +387,7 @@ class CartesianStiffnessServo:
             self.elbow_target = None
         self._ramp = StiffnessRamp(self.activation_ramp_s) if self.activation_ramp_s > 0 else None
         self._stiffness_scale = 0.0 if self._ramp is not None else 1.0
+        self._release = None
         self.active = True
 
     @property
@@ -568,6 +588,7 @@ class CartesianStiffnessServo:
             'max_rotation_error': lambda v: self.set_max_cartesian_error(self.max_translation_error, v),
             'stale_timeout': self.set_stale_timeout, 'damping_update_cycles': self.set_damping_update_cycles,
             'max_future_stamp': self.set_max_future_stamp, 'activation_ramp_s': self.set_activation_ramp,
+            'deactivation_ramp_s': self.set_deactivation_ramp,
             'position_margin': lambda v: self.set_state_limits(v, self.velocity_factor),
             'velocity_factor': lambda v: self.set_state_limits(self.position_margin, v),
             'target_time_constant': lambda v: self.set_target_filter(time_constant=v),
@@ -610,8 +631,9 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if self._compiled is not None and self.active and self._ramp is None and self.p_d is not None:
-            # (held or ramping the stiffness at activation: the Python path below)
+        if (self._compiled is not None and self.active and self._ramp is None and self._release is None
+                and self.p_d is not None):
+            # (held, ramping the stiffness at activation or the torque at deactivation: the Python path below)
             tau = self._compiled.step(q, qdot, t, state_time, received_time)
             if tau is not None:
                 return tau
@@ -660,7 +682,19 @@ class CartesianStiffnessServo:
             self._switch_pending = self._last_raw is not None   # re-enter the law without a jump
         else:
             status.mode, status.reason = 'servo', ''
+            if self._release is not None:
+                raw = self._release_step(raw, q, qdot, t)
         return self._limit(raw, t)
+
+    def _release_step(self, raw: np.ndarray, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
+        """One cycle of :meth:`deactivate`'s ramp: (1 - s) law + s hold (a new array); holds at the end."""
+        s = self._release.scale(t)
+        law = raw.copy()                        # (_fallback reuses the buffer the reference path returns)
+        out = (1.0 - s) * law + s * self._fallback(q, qdot)
+        self.status.reason = f'deactivating: the torque ramps into the gravity + damping hold (s = {s:.3f})'
+        if self._release.done(t):
+            self.hold()
+        return out
 
     def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
