@@ -64,11 +64,10 @@ def _same_status(a, b):
         assert np.array_equal(getattr(a.status, name), getattr(b.status, name)), name
 
 
+@pytest.mark.parametrize('arm, law', [(a, name) for a in sorted(ARMS) for name in sorted(LAWS)])
 @pytest.mark.parametrize('kernel', KERNELS)
-@pytest.mark.parametrize('arm', sorted(ARMS))
-@pytest.mark.parametrize('law', sorted(LAWS))
-@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_features_fast_paths_equal_reference(kernel, arm, law, seed):
     setup = ARMS[arm]
     n = setup.robot.nv
