@@ -122,9 +122,13 @@ class CommandFilter:
         return self._last_t is not None
 
     # ------------------------------------------------------------ per cycle
+    def time_step(self, t: float) -> float:
+        """Seconds from the last cycle to t (0 at the first, never negative), without remembering t."""
+        return 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+
     def elapsed(self, t: float) -> float:
-        """Seconds since the last cycle (0 at the first, never negative); remembers t."""
-        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        """:meth:`time_step` that remembers t (the cycle at t ran)."""
+        dt = self.time_step(t)
         self._last_t = t
         return dt
 

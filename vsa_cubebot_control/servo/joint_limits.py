@@ -70,9 +70,7 @@ class JointLimitAvoidance:
             if x < lo or x > hi:
                 break
         else:
-            if self._was_inside:
-                self.inside = np.zeros(self.n, bool)
-                self._was_inside = False
+            self.record_inside(None)
             return None
         out, inside = [], []
         for x, v, (lo, hi), k, d in zip(ql, qdot.tolist(), self._bands, self._k, self._d):
@@ -85,6 +83,14 @@ class JointLimitAvoidance:
             else:
                 out.append(0.0)
                 inside.append(False)
-        self.inside = np.array(inside)
-        self._was_inside = True
+        self.record_inside(np.array(inside))
         return np.array(out)
+
+    def record_inside(self, inside: Optional[np.ndarray]) -> np.ndarray:
+        """Remember which joints are inside their margin this cycle (a bool array, or None: none; the
+        compiled cycle computes it too); returns :attr:`inside`."""
+        if inside is not None:
+            self.inside, self._was_inside = inside, True
+        elif self._was_inside:
+            self.inside, self._was_inside = np.zeros(self.n, bool), False
+        return self.inside

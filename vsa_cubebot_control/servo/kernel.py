@@ -44,9 +44,9 @@ except ImportError as exc:          # not built (no compiler at install time): t
 
 ENV_VAR = 'VSA_CUBEBOT_KERNEL'
 KERNELS = ('auto', 'compiled', 'python')
-#: the kernel's law codes (the paper's equation numbers)
 #: the kernel's feature flags (F_* in _servo_kernel.c)
 POSE_ARRIVED, STIFFNESS_ARRIVED, NULL_SPACE_DROPPED = 1, 2, 4
+#: the kernel's law codes (the paper's equation numbers)
 LAW_CODES = {'joint_stiffness': 2, 'jacobian_transpose': 6, 'augmented_jacobian_transpose': 7,
              'operational_space': 8, 'cartesian_damping': 9, 'dynamic_damping': 11}
 
@@ -176,7 +176,7 @@ class CompiledCycle:
                 pin.crba(model, data, q)        # M for the null-space solves (upper triangle)
         pin.computeGeneralizedGravity(model, data, q)
         # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
-        dt = 0.0 if f._last_t is None else max(t - f._last_t, 0.0)
+        dt = f.time_step(t)
         if pose_pending:
             pose_state, p_out, R_out = f.pose_path(s.p_d, s.R_d), np.empty(3), np.empty((3, 3))
         else:
@@ -187,8 +187,8 @@ class CompiledCycle:
         else:
             stiffness_state = K_out = None
         Kop_out = np.empty((6, 6)) if code == 8 and (stiffness_pending or s._damping_stale) else None
-        if ns.active and ns.rest is None:
-            ns.rest, ns._rest_list = q.copy(), None          # the posture of the first cycle
+        if ns.active:
+            ns.start_rest(q)                    # (the posture of the first cycle, if rest_is_start)
         count, recompute, B_in = 0, False, None
         if code == 11:
             count = getattr(law, '_count', 0) + 1
@@ -209,7 +209,7 @@ class CompiledCycle:
         if r.__class__ is int:
             return None
         clamped, sat, rate, jl_mask, flags = r
-        f._last_t = t
+        f.elapsed(t)                            # (remember the cycle time)
         if pose_pending:                        # the applied target moved (or arrived)
             s.p_d, s.R_d = f.arrive_pose() if flags & POSE_ARRIVED else (p_out, R_out)
             s._target_version += 1
@@ -226,12 +226,8 @@ class CompiledCycle:
             st.null_space_dropped = dropped
         else:
             st.null_space_dropped = False
-        if jl.active:                           # JointLimitAvoidance.torque's bookkeeping
-            if jl_mask:
-                jl.inside, jl._was_inside = self._flags(jl_mask, False), True
-            elif jl._was_inside:
-                jl.inside, jl._was_inside = np.zeros(self._n, bool), False
-            st.joint_limits = jl.inside
+        if jl.active:
+            st.joint_limits = jl.record_inside(self._flags(jl_mask, False) if jl_mask else None)
         elif st.joint_limits.any():
             st.joint_limits = np.zeros(self._n, bool)
         if code == 11:

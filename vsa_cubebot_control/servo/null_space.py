@@ -76,9 +76,14 @@ class NullSpaceStiffness:
         self._rest_list = None
         self.active = bool(np.any(k > 0) or np.any(d > 0))
 
-    def _tau0(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    def start_rest(self, q: np.ndarray) -> None:
+        """Take q (rad) as the rest posture if none is set yet (``rest_is_start``: the first cycle's)."""
         if self.rest is None:
             self.rest = q.copy()
+            self._rest_list = None
+
+    def _tau0(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        self.start_rest(q)
         t0 = self._t0
         np.subtract(self.rest, q, out=t0)
         t0 *= self.stiffness
@@ -105,10 +110,8 @@ class NullSpaceStiffness:
     def torque_fast(self, q: np.ndarray, qdot: np.ndarray, J: np.ndarray, M: np.ndarray) -> Optional[np.ndarray]:
         """:meth:`torque` as tau_0 - J^T (J M^-1 J^T)^-1 J M^-1 tau_0 from one Cholesky factor of M
         (tau_0 in plain floats; 6 LAPACK / BLAS calls); None near a singularity."""
-        if self.rest is None:
-            self.rest = q.copy()
-            self._rest_list = self.rest.tolist()
-        elif self._rest_list is None:
+        self.start_rest(q)
+        if self._rest_list is None:
             self._rest_list = self.rest.tolist()
         t0 = [k * (r - x) - d * v for k, r, x, d, v in
               zip(self._k, self._rest_list, q.tolist(), self._d, qdot.tolist())]
