@@ -25,6 +25,7 @@
 #define SNAP 1e-12             /* command_filter.SNAP */
 #define SNAP_STIFFNESS 1e-9    /* command_filter.SNAP_STIFFNESS */
 #define NS_MIN_PIVOT_RATIO 1e-10   /* null_space.MIN_PIVOT_RATIO */
+#define NFEATURES 23           /* items of cycle()'s features tuple */
 
 enum { OK = 0, BAD_INPUT = 1, SINGULAR_LOG = 2, ELBOW_UNHEALTHY = 3, NOT_POSDEF = 4, NOT_FINITE = 5 };
 
@@ -583,8 +584,9 @@ static PyObject *Kernel_reset(Kernel *self, PyObject *unused)
 
 /* cycle(law, q, qdot, t, Kp, kv, Kop, Kcd, torque_limit, rate_limit, max_translation, max_rotation,
  *       p_d, R_d, tool_frame, plain, pre, tool, q_lo, q_hi, v_max, ks, kd, jsd, zeta, elbow_target,
- *       q_d, B_in, B_out, recompute_B, limit_now,
- *       ns_on, ns_k, ns_d, ns_rest, jl_on, jl_lo, jl_hi, jl_k, jl_d,
+ *       q_d, B_in, B_out, recompute_B, limit_now, features)
+ * features: None (all off, nothing pending) or the tuple
+ *      (ns_on, ns_k, ns_d, ns_rest, jl_on, jl_lo, jl_hi, jl_k, jl_d,
  *       pose_state or None, dt, target_tau, velocity_limit, angular_velocity_limit, p_c, R_c, p_out, R_out,
  *       stiffness_state or None, stiffness_tau, K_c, K_out, Kop_out or None)
  * -> int code (nothing changed: run the Python path) or
@@ -597,8 +599,8 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
 {
     const int n = self->n;
     int err = 0;
-    if (nargs != 54) {
-        PyErr_SetString(PyExc_TypeError, "cycle() takes 54 arguments");
+    if (nargs != 32) {
+        PyErr_SetString(PyExc_TypeError, "cycle() takes 32 arguments");
         return NULL;
     }
     long law = PyLong_AsLong(args[0]);
@@ -650,35 +652,46 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     if (!isfinite(t))
         return PyLong_FromLong(BAD_INPUT);
 
-    /* --- features (issue 15): null space, joint limits, command filter */
-    long ns_on = PyLong_AsLong(args[31]), jl_on = PyLong_AsLong(args[35]);
-    double fdt = get_double(args[41], &err), tau_t = get_double(args[42], &err);
-    double vlim = get_double(args[43], &err), wlim = get_double(args[44], &err);
-    double tau_k = get_double(args[50], &err);
-    int pose_f = args[40] != Py_None, stiff_f = args[49] != Py_None, kop_f = args[53] != Py_None;
-    if (err || PyErr_Occurred())
-        return NULL;
-    if (ns_on && (arg_get(&A[A_NSK], args[32], 0, "ns_k", 1, n, 0) < 0
-                  || arg_get(&A[A_NSD], args[33], 0, "ns_d", 1, n, 0) < 0
-                  || arg_get(&A[A_NSR], args[34], 0, "ns_rest", 1, n, 0) < 0))
-        return NULL;
-    if (jl_on && (arg_get(&A[A_JLLO], args[36], 0, "jl_lo", 1, n, 0) < 0
-                  || arg_get(&A[A_JLHI], args[37], 0, "jl_hi", 1, n, 0) < 0
-                  || arg_get(&A[A_JLK], args[38], 0, "jl_k", 1, n, 0) < 0
-                  || arg_get(&A[A_JLD], args[39], 0, "jl_d", 1, n, 0) < 0))
-        return NULL;
-    if (pose_f && (arg_get(&A[A_FP], args[40], 1, "pose_state", 1, FP_SIZE, 0) < 0
-                   || arg_get(&A[A_PC], args[45], 0, "p_c", 1, 3, 0) < 0
-                   || arg_get(&A[A_RC], args[46], 0, "R_c", 2, 3, 3) < 0
-                   || arg_get(&A[A_POUT], args[47], 1, "p_out", 1, 3, 0) < 0
-                   || arg_get(&A[A_ROUT], args[48], 1, "R_out", 2, 3, 3) < 0))
-        return NULL;
-    if (stiff_f && (arg_get(&A[A_FK], args[49], 1, "stiffness_state", 1, FK_SIZE, 0) < 0
-                    || arg_get(&A[A_KC], args[51], 0, "K_c", 2, 6, 6) < 0
-                    || arg_get(&A[A_KOUT], args[52], 1, "K_out", 2, 6, 6) < 0))
-        return NULL;
-    if (kop_f && arg_get(&A[A_KOPOUT], args[53], 1, "Kop_out", 2, 6, 6) < 0)
-        return NULL;
+    /* --- features (issue 15): null space, joint limits, command filter (args[31]: a tuple or None) */
+    long ns_on = 0, jl_on = 0;
+    double fdt = 0.0, tau_t = 0.0, vlim = 0.0, wlim = 0.0, tau_k = 0.0;
+    int pose_f = 0, stiff_f = 0, kop_f = 0;
+    if (args[31] != Py_None) {
+        if (!PyTuple_Check(args[31]) || PyTuple_GET_SIZE(args[31]) != NFEATURES) {
+            PyErr_Format(PyExc_TypeError, "cycle: features must be None or a tuple of %d items", NFEATURES);
+            return NULL;
+        }
+        PyObject *const *fa = &PyTuple_GET_ITEM(args[31], 0);
+        ns_on = PyObject_IsTrue(fa[0]);
+        jl_on = PyObject_IsTrue(fa[4]);
+        fdt = get_double(fa[10], &err), tau_t = get_double(fa[11], &err);
+        vlim = get_double(fa[12], &err), wlim = get_double(fa[13], &err);
+        tau_k = get_double(fa[19], &err);
+        pose_f = fa[9] != Py_None, stiff_f = fa[18] != Py_None, kop_f = fa[22] != Py_None;
+        if (err || ns_on < 0 || jl_on < 0 || PyErr_Occurred())
+            return NULL;
+        if (ns_on && (arg_get(&A[A_NSK], fa[1], 0, "ns_k", 1, n, 0) < 0
+                      || arg_get(&A[A_NSD], fa[2], 0, "ns_d", 1, n, 0) < 0
+                      || arg_get(&A[A_NSR], fa[3], 0, "ns_rest", 1, n, 0) < 0))
+            return NULL;
+        if (jl_on && (arg_get(&A[A_JLLO], fa[5], 0, "jl_lo", 1, n, 0) < 0
+                      || arg_get(&A[A_JLHI], fa[6], 0, "jl_hi", 1, n, 0) < 0
+                      || arg_get(&A[A_JLK], fa[7], 0, "jl_k", 1, n, 0) < 0
+                      || arg_get(&A[A_JLD], fa[8], 0, "jl_d", 1, n, 0) < 0))
+            return NULL;
+        if (pose_f && (arg_get(&A[A_FP], fa[9], 1, "pose_state", 1, FP_SIZE, 0) < 0
+                       || arg_get(&A[A_PC], fa[14], 0, "p_c", 1, 3, 0) < 0
+                       || arg_get(&A[A_RC], fa[15], 0, "R_c", 2, 3, 3) < 0
+                       || arg_get(&A[A_POUT], fa[16], 1, "p_out", 1, 3, 0) < 0
+                       || arg_get(&A[A_ROUT], fa[17], 1, "R_out", 2, 3, 3) < 0))
+            return NULL;
+        if (stiff_f && (arg_get(&A[A_FK], fa[18], 1, "stiffness_state", 1, FK_SIZE, 0) < 0
+                        || arg_get(&A[A_KC], fa[20], 0, "K_c", 2, 6, 6) < 0
+                        || arg_get(&A[A_KOUT], fa[21], 1, "K_out", 2, 6, 6) < 0))
+            return NULL;
+        if (kop_f && arg_get(&A[A_KOPOUT], fa[22], 1, "Kop_out", 2, 6, 6) < 0)
+            return NULL;
+    }
     long fflags = 0;
     double pd[3], Rd[9], sp = 0.0, sR = 0.0;
     if (pose_f) {                 /* CommandFilter.step_pose */

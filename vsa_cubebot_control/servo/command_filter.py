@@ -70,7 +70,8 @@ class CommandFilter:
         self.pose_state = np.zeros(22)              # the same path + s_p, s_R (POSE_STATE)
         self._stiffness_path: Optional[tuple] = None   # (K_0, D, rate ratio, relative size) of the transition
         self.stiffness_state = np.zeros(75)         # the same path + s (STIFFNESS_STATE)
-        self._last_t: Optional[float] = None
+        #: time (s) of the last servo cycle (None before the first; the compiled cycle sets it too)
+        self.last_cycle_time: Optional[float] = None
         self._block = np.full((6, 6), math.inf)     # per-entry rate (N/m/s, Nm/rad/s, coupling)
         self._rate_limited = False
 
@@ -119,17 +120,17 @@ class CommandFilter:
     @property
     def started(self) -> bool:
         """The servo has run a cycle (a change from now on is filtered; before, it applies at once)."""
-        return self._last_t is not None
+        return self.last_cycle_time is not None
 
     # ------------------------------------------------------------ per cycle
     def time_step(self, t: float) -> float:
         """Seconds from the last cycle to t (0 at the first, never negative), without remembering t."""
-        return 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        return 0.0 if self.last_cycle_time is None else max(t - self.last_cycle_time, 0.0)
 
     def elapsed(self, t: float) -> float:
         """:meth:`time_step` that remembers t (the cycle at t ran)."""
         dt = self.time_step(t)
-        self._last_t = t
+        self.last_cycle_time = t
         return dt
 
     def command_pose(self, p_c: np.ndarray, R_c: np.ndarray) -> None:
@@ -224,4 +225,4 @@ class CommandFilter:
         """Forget pending commands and the cycle time (the next cycle starts a new transition)."""
         self.p_c = self.R_c = self.K_c = None
         self._pose_path = self._stiffness_path = None
-        self._last_t = None
+        self.last_cycle_time = None

@@ -161,7 +161,7 @@ class CompiledCycle:
             return None
         code = LAW_CODES[law.name]
         f, ns, jl = s.command_filter, s.null_space, s.joint_limits
-        pose_pending = f.p_c is not None
+        pose_pending, stiffness_pending = f.p_c is not None, f.K_c is not None
         q_d = None
         if code == 2:
             if s._ik_version != s._target_version or s._q_d is None or pose_pending:
@@ -175,20 +175,26 @@ class CompiledCycle:
             if ns.active:
                 pin.crba(model, data, q)        # M for the null-space solves (upper triangle)
         pin.computeGeneralizedGravity(model, data, q)
-        # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
-        dt = f.time_step(t)
-        if pose_pending:
-            pose_state, p_out, R_out = f.pose_path(s.p_d, s.R_d), np.empty(3), np.empty((3, 3))
+        features = ns.active or jl.active or pose_pending or stiffness_pending or (code == 8 and s._damping_stale)
+        if features:                            # (None: the plain cycle, no feature arguments to pass)
+            # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
+            if pose_pending:
+                pose_state, p_out, R_out = f.pose_path(s.p_d, s.R_d), np.empty(3), np.empty((3, 3))
+            else:
+                pose_state = p_out = R_out = None
+            if stiffness_pending:
+                stiffness_state, K_out = f.stiffness_path(s.gains.Kp), np.empty((6, 6))
+            else:
+                stiffness_state = K_out = None
+            Kop_out = np.empty((6, 6)) if code == 8 and (stiffness_pending or s._damping_stale) else None
+            if ns.active:
+                ns.start_rest(q)                # (the posture of the first cycle, if rest_is_start)
+            features = (ns.active, ns.stiffness, ns.damping, ns.rest, jl.active, jl._lo, jl._hi, jl.stiffness,
+                        jl.damping, pose_state, f.time_step(t), f.target_time_constant, f.target_velocity_limit,
+                        f.target_angular_velocity_limit, f.p_c, f.R_c, p_out, R_out, stiffness_state,
+                        f.stiffness_time_constant, f.K_c, K_out, Kop_out)
         else:
-            pose_state = p_out = R_out = None
-        stiffness_pending = f.K_c is not None
-        if stiffness_pending:
-            stiffness_state, K_out = f.stiffness_path(s.gains.Kp), np.empty((6, 6))
-        else:
-            stiffness_state = K_out = None
-        Kop_out = np.empty((6, 6)) if code == 8 and (stiffness_pending or s._damping_stale) else None
-        if ns.active:
-            ns.start_rest(q)                    # (the posture of the first cycle, if rest_is_start)
+            features = None
         count, recompute, B_in = 0, False, None
         if code == 11:
             count = getattr(law, '_count', 0) + 1
@@ -201,35 +207,32 @@ class CompiledCycle:
                           lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, s.p_d, s.R_d,
                           s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
                           g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
-                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend,
-                          ns.active, ns.stiffness, ns.damping, ns.rest, jl.active, jl._lo, jl._hi, jl.stiffness,
-                          jl.damping, pose_state, dt, f.target_time_constant, f.target_velocity_limit,
-                          f.target_angular_velocity_limit, f.p_c, f.R_c, p_out, R_out, stiffness_state,
-                          f.stiffness_time_constant, f.K_c, K_out, Kop_out)
+                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features)
         if r.__class__ is int:
             return None
         clamped, sat, rate, jl_mask, flags = r
-        f.elapsed(t)                            # (remember the cycle time)
-        if pose_pending:                        # the applied target moved (or arrived)
-            s.p_d, s.R_d = f.arrive_pose() if flags & POSE_ARRIVED else (p_out, R_out)
-            s._target_version += 1
-        if stiffness_pending:                   # servo._apply_stiffness(lazy=True)
-            g.Kp = f.arrive_stiffness() if flags & STIFFNESS_ARRIVED else K_out
-            s._damping_stale = True
-        if Kop_out is not None:
-            g.operational_damping = Kop_out
-            s._damping_stale = False
+        f.last_cycle_time = t                   # (CommandFilter.elapsed: the cycle ran)
         st = s.status
-        if ns.active:
-            dropped = bool(flags & NULL_SPACE_DROPPED)
-            s.null_space_drops += dropped
-            st.null_space_dropped = dropped
-        else:
+        if features is not None:
+            if pose_pending:                    # the applied target moved (or arrived)
+                s.p_d, s.R_d = f.arrive_pose() if flags & POSE_ARRIVED else (p_out, R_out)
+                s._target_version += 1
+            if stiffness_pending:               # servo._apply_stiffness(lazy=True)
+                g.Kp = f.arrive_stiffness() if flags & STIFFNESS_ARRIVED else K_out
+                s._damping_stale = True
+            if Kop_out is not None:
+                g.operational_damping = Kop_out
+                s._damping_stale = False
+            if ns.active:
+                dropped = bool(flags & NULL_SPACE_DROPPED)
+                s.null_space_drops += dropped
+                st.null_space_dropped = dropped
+            if jl.active:
+                st.joint_limits = jl.record_inside(self._flags(jl_mask, False) if jl_mask else None)
+        if not ns.active and st.null_space_dropped:
             st.null_space_dropped = False
-        if jl.active:
-            st.joint_limits = jl.record_inside(self._flags(jl_mask, False) if jl_mask else None)
-        elif st.joint_limits.any():
-            st.joint_limits = np.zeros(self._n, bool)
+        if not jl.active and st.joint_limits is not s._no_flags:
+            st.joint_limits = s._no_flags       # (switched off: no joint is held any more)
         if code == 11:
             law._count = 0 if recompute else count
             if recompute:
