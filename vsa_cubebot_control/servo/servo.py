@@ -227,6 +227,7 @@ class CartesianStiffnessServo:
         self._target_version = 0
         self._ik_version = -1
         self._q_d: Optional[np.ndarray] = None
+        self._ik_kin: Optional[Kinematics] = None       # law (2)'s IK scratch (made once per robot model)
         # activation (lifecycle): held = gravity + joint damping; the ramp scales the stiffness terms
         self.active = True
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', _DEFAULT('activation_ramp_s'))
@@ -745,7 +746,9 @@ class CartesianStiffnessServo:
             if self._ik_version != self._target_version:
                 self._ik_version = self._target_version      # one attempt per target, not per cycle
                 self._q_d = None
-                self._q_d = solve_ik(self.robot.kinematics(), self.p_d, self.R_d, q)
+                if self._ik_kin is None or self._ik_kin.robot is not self.robot:
+                    self._ik_kin = self.robot.kinematics()   # (~130 us to make: not once per target)
+                self._q_d = solve_ik(self._ik_kin, self.p_d, self.R_d, q)
             if self._q_d is None:
                 raise UnreachableError('no inverse-kinematics solution for the target (law 2)')
             cycle.q_d = self._q_d if scale == 1.0 else q + scale * (self._q_d - q)
