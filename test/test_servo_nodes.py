@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from proc_util import make_env
+from proc_util import make_env, spin_until
 from ros2_util import ROS2_CLI_MISSING, RCLPY_MISSING
 
 from vsa_cubebot_control.nodes._effort_commands import command_source_stamp_ns
+from vsa_cubebot_control.nodes._stamps import time_msg
 from vsa_cubebot_control.transport import QoS, create_transport
 from vsa_cubebot_control.transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState,
                                                     MultiArrayLayout, PoseStamped, Time, WrenchStamped)
@@ -764,5 +765,41 @@ def test_servo_diagnostics_wait_for_the_next_command_while_joint_states_flow():
         node._last_state_mono -= 10.0                     # joint states stopped: from the timer again
         node._on_diagnostics_timer()
         assert events[-1] == 'diag'
+    finally:
+        tr.shutdown()
+
+
+def test_servo_watchdog_sleeps_while_joint_states_flow_and_wakes_when_they_stop():
+    """Every joint state re-arms the watchdog timer (Timer.reset), so while states arrive the spin
+    loop is not woken between them for nothing: it fires only after a gap of a full period without
+    one (a loaded machine makes such gaps); once they stop it fires within its period and, after
+    stale_timeout, commands the fallback from the last state."""
+    from vsa_cubebot_control.nodes.cartesian_stiffness_servo import CartesianStiffnessServoNode
+    tr = create_transport('servo_watchdog_test', backend='dds', domain_id=DOMAIN)
+    try:
+        node = CartesianStiffnessServoNode(tr)
+        watchdog = node._watchdog
+        fired, resets, commands = [], [], []
+        callback, reset = watchdog.callback, watchdog.reset
+        watchdog.callback = lambda: (fired.append(time.monotonic()), callback())
+        watchdog.reset = lambda: (resets.append(time.monotonic()), reset())
+        node.cmd_pub.publish = lambda m: commands.append(list(m.data))
+        end = time.monotonic() + 0.4
+        sent = 0
+        while time.monotonic() < end:             # ~1 kHz of fresh joint states, spun between them
+            node._on_joint_state(JointState(header=Header(stamp=time_msg(tr.now_ns())), name=JOINTS,
+                                            position=FIGURE3, velocity=[0.0] * 7))
+            sent += 1
+            tr.spin_once(0.001)
+        assert sent > 50 and len(resets) == sent and len(commands) == sent
+        gaps = [b - a for a, b in zip(resets, resets[1:])]
+        assert len(fired) <= sum(g >= watchdog.period_s * 0.99 for g in gaps)
+        for f in fired:                           # each firing came a full period after the last reset
+            assert f - max(r for r in resets if r <= f) >= watchdog.period_s * 0.99
+        n_fired = len(fired)
+        assert spin_until([tr], lambda: len(fired) > n_fired, 2)
+        assert fired[-1] - resets[-1] >= watchdog.period_s * 0.99
+        assert spin_until([tr], lambda: node.servo.status.mode == 'fallback', 2)
+        assert len(commands) > sent
     finally:
         tr.shutdown()

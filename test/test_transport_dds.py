@@ -529,3 +529,73 @@ def test_node_list_sees_other_processes_and_forgets_them(env):
     # the talker's participant is gone: its nodes leave the list
     assert spin_until([me], lambda: ('talker', '/') not in me.get_node_names_and_namespaces(), 15)
     me.shutdown()
+
+
+def test_own_decoder_subscription_delivers_its_result_and_counts_what_it_raises(capfd):
+    """``create_subscription(..., decode=f)``: the callback gets f(bytes) (here fixed_cdr's JointState
+    arrays); a sample f raises for is dropped, counted in ``malformed_samples`` and logged by topic."""
+    from vsa_cubebot_control.transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
+    a, b = node('decode_pub'), node('decode_sub')
+    try:
+        got, calls = [], []
+
+        def decode(data):
+            calls.append(data)
+            if len(calls) == 2:
+                raise ValueError('not the layout we expect')
+            return decode_joint_state_arrays(data)
+        b.create_subscription(JointState, '/decoded_states', got.append, QoS.STREAM, decode=decode)
+        pub = a.create_publisher(JointState, '/decoded_states', QoS.STREAM)
+        assert spin_until([a, b], lambda: pub.get_subscription_count() == 1, 5)
+        for i in range(3):
+            pub.publish(JointState(name=['j1', 'j2'], position=[float(i), -1.0], velocity=[0.5, 0.25]))
+        assert spin_until([b], lambda: len(got) == 2, 5), got
+        assert all(type(g) is JointStateArrays for g in got)
+        assert [g.position.tolist() for g in got] == [[0.0, -1.0], [2.0, -1.0]]
+        assert got[0].name == ('j1', 'j2') and got[1].velocity.tolist() == [0.5, 0.25]
+        assert b.malformed_samples == 1 and b.ok()
+        err = capfd.readouterr().err
+        assert 'malformed sample' in err and '/decoded_states' in err and 'not the layout we expect' in err
+    finally:
+        a.shutdown(), b.shutdown()
+
+
+def test_timer_reset_restarts_the_period_and_reactivates():
+    """A watchdog re-armed by every arrival (reset each ~10 ms, period 200 ms) never fires; once the
+    arrivals stop it fires one period later; reset re-activates a cancelled timer (as rclpy)."""
+    tr = node('reset_node')
+    try:
+        ticks = []
+        timer = tr.create_timer(0.2, lambda: ticks.append(time.monotonic()))
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            timer.reset()
+            last_reset = time.monotonic()
+            spin_until([tr], lambda: False, 0.01)
+        assert ticks == []
+        assert spin_until([tr], lambda: ticks, 2)
+        assert ticks[0] - last_reset >= 0.199
+        timer.cancel()
+        n = len(ticks)
+        spin_until([tr], lambda: False, 0.3)
+        assert len(ticks) == n
+        timer.reset()
+        assert spin_until([tr], lambda: len(ticks) > n, 2)
+    finally:
+        tr.shutdown()
+
+
+def test_topic_readers_are_dispatched_before_service_readers():
+    """A node's parameter services are created first; its streams (the 1 kHz joint states) still
+    come first in each wake-up's dispatch."""
+    tr = node('order_node')
+    try:
+        tr.create_subscription(String, '/first_topic', lambda m: None, QoS.STREAM)
+        tr.create_service('rosbag2_interfaces/srv/Pause', '~/pause_for_order', lambda req: None)
+        tr.create_subscription(String, '/second_topic', lambda m: None, QoS.STREAM)
+        kinds = [s.serves_requests for s in tr._subs]
+        topics = [s.topic for s in tr._subs if not s.serves_requests]
+        assert kinds == sorted(kinds) and kinds.count(True) >= 7     # 6 parameter services + ours
+        assert topics == ['/first_topic', '/second_topic']
+    finally:
+        tr.shutdown()

@@ -111,6 +111,63 @@ def test_joint_state_decodes_as_cyclonedds(msg):
     assert _same(fc.decode_joint_state(theirs_raw), msg)
 
 
+def _arrays_equal_message(arrays, msg):
+    """A JointStateArrays holds exactly the message's stamp, names, positions and velocities (bitwise)."""
+    assert (arrays.sec, arrays.nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
+    assert type(arrays.name) is tuple and list(arrays.name) == list(msg.name)
+    for field in ('position', 'velocity'):
+        a, b = getattr(arrays, field), getattr(msg, field)
+        assert isinstance(a, np.ndarray) and a.dtype == np.float64 and a.shape == (len(b),)
+        assert a.tobytes() == struct.pack(f'<{len(b)}d', *b)
+
+
+@FUZZ
+@given(msg=JOINT_STATES)
+def test_joint_state_arrays_hold_the_message_values(msg):
+    raw = msg.serialize()
+    for _ in range(2):                                   # first parse, then the name-cache hit
+        _arrays_equal_message(fc.decode_joint_state_arrays(raw), m.JointState.deserialize(raw))
+    theirs_raw = bytes(TS.serialize_cdr(_rosbags_joint_state(msg), 'sensor_msgs/msg/JointState'))
+    _arrays_equal_message(fc.decode_joint_state_arrays(theirs_raw), msg)
+
+
+def test_joint_state_arrays_take_the_fixed_path_and_keep_the_names_object(monkeypatch):
+    js = m.JointState(header=m.Header(stamp=m.Time(sec=5, nanosec=7), frame_id='f'),
+                      name=[f'joint{i}' for i in range(1, 8)], position=list(np.arange(7.0)), velocity=[0.2] * 7)
+    raw = js.serialize()
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError('generic codec called')
+    monkeypatch.setattr(m.JointState, 'deserialize', refuse)
+    first, second = fc.decode_joint_state_arrays(raw), fc.decode_joint_state_arrays(raw)
+    _arrays_equal_message(first, js)
+    assert second.name is first.name                     # one names tuple while the names repeat
+    assert not second.position.flags.writeable           # a view of the sample: a consumer copies
+
+
+@pytest.mark.parametrize('cut', [0, 3, 4, 11, 20, 40, -9, -1])
+def test_truncated_buffers_fail_for_the_arrays_as_the_generic_decoder(cut):
+    raw = m.JointState(header=m.Header(stamp=m.Time(sec=3), frame_id='base'), name=['a', 'b'],
+                       position=[1.0, 2.0], velocity=[0.0, 0.5], effort=[1.0, 1.0]).serialize()
+    bad = raw[:cut]
+    try:
+        expected = m.JointState.deserialize(bad)
+    except Exception as exc:   # noqa: BLE001 - whatever cyclonedds raises, we raise the same
+        with pytest.raises(type(exc)):
+            fc.decode_joint_state_arrays(bad)
+    else:
+        _arrays_equal_message(fc.decode_joint_state_arrays(bad), expected)
+
+
+def test_big_endian_joint_state_arrays_go_through_the_generic_decoder():
+    be = b'\x00\x00\x00\x00' + struct.pack('>iiI', 4, 9, 1) + b'\x00\x00\x00\x00' + struct.pack('>I', 1) \
+        + struct.pack('>I', 2) + b'a\x00\x00\x00' + struct.pack('>I', 1) + struct.pack('>d', math.pi) \
+        + struct.pack('>II', 0, 0)
+    arrays = fc.decode_joint_state_arrays(be)
+    _arrays_equal_message(arrays, m.JointState.deserialize(be))
+    assert arrays.position.tolist() == [math.pi] and (arrays.sec, arrays.nanosec) == (4, 9)
+
+
 @FUZZ
 @given(msg=ARRAYS)
 def test_float64_multi_array_bytes_and_decode(msg):

@@ -68,6 +68,7 @@ from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, Jo
 from ._diagnostics import ERROR, OK, WARN, single_status_array
 from ._effort_commands import command_dimension, command_label
 from ._realtime import freeze_startup_objects
+from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
 from ._stamps import stamp_ns, time_msg
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
@@ -154,15 +155,18 @@ class CartesianStiffnessServoNode:
         self.pose_pub = transport.create_publisher(PoseStamped, '~/current_pose', QoS.STREAM)
         self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         # reader depth 1: a backlog of joint states is skipped, the servo always uses the newest
-        transport.create_subscription(JointState, JOINT_STATES, self._on_joint_state, LATEST)
+        # (read straight into arrays: fixed_cdr's plain-layout decoder, no message objects per cycle)
+        transport.create_subscription(JointState, JOINT_STATES, self._on_joint_state_arrays, LATEST,
+                                      decode=decode_joint_state_arrays)
         transport.create_subscription(PoseStamped, '~/target_pose', self._on_target, QoS.COMMAND)
         transport.create_subscription(Float64MultiArray, '~/target_stiffness', self._on_stiffness, QoS.COMMAND)
         self.period = 1.0 / rate
         # trigger timer: the control period. trigger joint_state: a watchdog that only matters once
         # joint states stop, at stale_timeout / 10 (5 ms by default) but never faster than rate_hz,
         # so that it does not wake the process between joint states for nothing
+        # (re-armed by every joint state, so that it never fires while they arrive)
         watchdog = self.period if self.trigger == 'timer' else max(self.period, self._stale_timeout / 10.0)
-        transport.create_timer(watchdog, self._on_timer)
+        self._watchdog = transport.create_timer(watchdog, self._on_timer)
         self._diagnostics_due = False
         transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
         self._commanding = False    # configured (inactive or active): torque commands go out
@@ -253,7 +257,14 @@ class CartesianStiffnessServoNode:
         self.t.logger.warning(f'ignored {what}: {exc}', throttle_duration_sec=1.0, throttle_key=what)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
+        """One joint-state message (the subscription delivers :meth:`_on_joint_state_arrays`)."""
+        self._on_state(stamp_ns(msg.header.stamp), msg.name, msg.position, msg.velocity)
+
+    def _on_joint_state_arrays(self, msg: JointStateArrays) -> None:
+        self._on_state(msg.sec * 1_000_000_000 + msg.nanosec, msg.name, msg.position, msg.velocity)
+
+    def _on_state(self, ns: int, names, position, velocity) -> None:
+        """A joint state: stamp (ns), names, positions (rad), velocities (rad/s) -> checks, then a cycle."""
         now_ns = self.t.now_ns()
         if ns:   # a stamp is checked against our clock; the watchdog itself runs on arrival time
             if ns - now_ns > self._max_future_ns:
@@ -268,7 +279,7 @@ class CartesianStiffnessServoNode:
                                                           'old', f'at most stale_timeout = {self._stale_timeout:g} s'))
                 return
         try:
-            self._q, self._qdot = self.mapper.map(msg.name, msg.position, msg.velocity)
+            self._q, self._qdot = self.mapper.map(names, position, velocity)
         except InputError as exc:
             self._bad_input('joint state', exc)
             return
@@ -277,6 +288,7 @@ class CartesianStiffnessServoNode:
         self._received_time = now_ns * 1e-9
         self._last_state_mono = time.monotonic()
         if self.trigger == 'joint_state':
+            self._watchdog.reset()
             self._cycle()
 
     def _on_target(self, msg: PoseStamped) -> None:
@@ -324,9 +336,6 @@ class CartesianStiffnessServoNode:
         now = self.t.now()
         with self._lock:
             tau = self.servo.step(self._q, self._qdot, now, self._state_time, self._received_time)
-            status = self.servo.status
-            mode, reason = status.mode, status.reason
-            clamped, saturated = status.error_clamped, bool(status.saturated.any())
         data = tau.tolist()
         if not math.isfinite(sum(data)):          # the core guarantees this; never publish a NaN / inf
             return
@@ -334,6 +343,10 @@ class CartesianStiffnessServoNode:
         msg.layout.dim[0].label = command_label(self._state_stamp_ns)
         msg.data = data
         self.cmd_pub.publish(msg)
+        with self._lock:                          # the bookkeeping comes after the command is out
+            status = self.servo.status
+            mode, reason = status.mode, status.reason
+            clamped, saturated = status.error_clamped, bool(status.saturated.any())
         self.cycles += 1
         self.clamped_cycles += clamped
         self.saturated_cycles += saturated

@@ -368,7 +368,8 @@ class _DdsPublisher(Publisher):
 class _DdsSubscription(Subscription):
     def __init__(self, owner: 'DdsTransport', msg_type: type, topic: str, qos: QoS,
                  callback: Callable[..., None], raw: bool, dds_name: Optional[str] = None,
-                 user_data: str = '', with_writer: bool = False) -> None:
+                 user_data: str = '', with_writer: bool = False,
+                 decode: Optional[Callable[[bytes], Any]] = None) -> None:
         self.owner, self.msg_type, self.topic, self.qos = owner, msg_type, topic, qos
         self.raw = raw
         self.with_writer = with_writer  # callback(msg, publication handle of the sample's writer)
@@ -380,8 +381,9 @@ class _DdsSubscription(Subscription):
         self.condition = ReadCondition(self.reader, _ANY)
         self.gid = self.reader.guid.bytes
         self._ref = self.reader._ref
-        self._deserialize = DECODERS.get(msg_type, msg_type.deserialize)
+        self._deserialize = decode or DECODERS.get(msg_type, msg_type.deserialize)
         self.malformed = 0  # samples that did not decode (logged, rate-limited, and dropped)
+        self.serves_requests = False   # a service's request reader (set by DdsTransport._add_subscription)
 
     def get_publisher_count(self) -> int:
         return len(self.reader.get_matched_publications()) if self.reader is not None else 0
@@ -407,10 +409,9 @@ class _DdsSubscription(Subscription):
                     msg = self._deserialize(data)
                 except Exception as exc:  # noqa: BLE001 - a foreign writer's bad sample must not stop the node
                     self.malformed += 1
-                    self.owner.logger.warning(
-                        f'dropped {self.malformed} malformed sample(s) on {self.topic} (not a '
-                        f'{msgs.ros_type_name(self.msg_type)}): {type(exc).__name__}: {exc}',
-                        throttle_duration_sec=5.0, throttle_key=self.topic)
+                    self.owner.logger.warning(self.owner.malformed_warning(self.malformed, self.topic, self.msg_type,
+                                                                           exc),
+                                              throttle_duration_sec=5.0, throttle_key=self.topic)
                     continue
                 if self.with_writer:
                     self.callback(msg, int(info.publication_handle))
@@ -438,6 +439,12 @@ class _DdsTimer(Timer):
     def cancel(self) -> None:
         self.cancelled = True
         self.owner._wake()
+
+    def reset(self) -> None:
+        self.next_ns = self.owner._timer_now_ns() + self.period_ns
+        if self.cancelled:                # re-activated, as rclpy does; else the deadline only moved later
+            self.cancelled = False
+            self.owner._wake()
 
 
 _CLIENT_MATCHED, _CLIENT_PENDING, _CLIENT_GONE = 'matched', 'pending', 'gone'
@@ -606,19 +613,26 @@ class DdsTransport(Transport):
         return pub
 
     def _add_subscription(self, sub: _DdsSubscription, announce: bool = True) -> _DdsSubscription:
+        """Attach ``sub`` (``announce=False``: a service's request reader, announced with its service)."""
+        sub.serves_requests = not announce
         with self._lock:
-            self._subs = self._subs + [sub]
+            # topic readers first, service request readers after them: a wake-up dispatches a node's
+            # streams (the 1 kHz joint states) before the rarely busy parameter / lifecycle services,
+            # which a node creates first
+            subs = self._subs + [sub]
+            self._subs = [s for s in subs if not s.serves_requests] + [s for s in subs if s.serves_requests]
             self._waitset.attach(sub.condition)
         self._participant.add_endpoint(self._key, sub.gid, is_reader=True, announce=announce)
         self._wake()
         return sub
 
     def create_subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
-                            qos: QoS = QoS.STREAM) -> Subscription:
+                            qos: QoS = QoS.STREAM, decode: Optional[Callable[[bytes], Any]] = None) -> Subscription:
         msgs.info(msg_type)
         name = self.resolve_topic_name(topic)
         return self._add_subscription(_DdsSubscription(
-            self, msg_type, name, qos, self._guarded(f'subscription callback of {name}', callback), raw=False))
+            self, msg_type, name, qos, self._guarded(f'subscription callback of {name}', callback), raw=False,
+            decode=decode))
 
     def create_serialized_subscription(self, msg_type: Union[str, type], topic: str,
                                        callback: Callable[[bytes, ReceivedInfo], None],

@@ -1,6 +1,7 @@
 """Fixed-layout XCDR1 codec for the messages of the 1 kHz servo loop: JointState and Float64MultiArray
 (decode and encode), PoseStamped and WrenchStamped (encode: the servo's feedback topics), DiagnosticArray
-(encode: the 1 kHz nodes' diagnostics), and the visualisation's MarkerArray (encode: 1.7 ms per live
+(encode: the 1 kHz nodes' diagnostics), JointState straight into arrays (:func:`decode_joint_state_arrays`,
+the servo's input), and the visualisation's MarkerArray (encode: 1.7 ms per live
 marker message through the generic code, 0.19 ms here).
 
 cyclonedds-python (de)serialises through its generic IDL machinery: ~35 us to decode a 7-joint
@@ -17,7 +18,9 @@ agreement with cyclonedds and rosbags is tested on random messages (test/test_tr
 """
 
 import struct
-from typing import Any, Callable, Dict, List, Optional, Tuple
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple
+
+import numpy as np
 
 from .messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MarkerArray, MultiArrayDimension,
                        MultiArrayLayout, PoseStamped, Time, WrenchStamped)
@@ -306,39 +309,89 @@ def _new(cls: type, **fields: Any) -> Any:
     return obj
 
 
+def _joint_state_head(data: bytes) -> Tuple[int, int, str, Tuple[str, ...], int]:
+    """(sec, nanosec, frame_id, names, payload offset after the names) of a plain-layout JointState;
+    ``names`` is the cached tuple (the same object) while the name block repeats."""
+    if data[:4] != _LE_HEADER:
+        raise _Malformed
+    sec, nanosec = _TIME.unpack_from(data, 4)
+    frame_id, off = _read_string(data, 8)
+    off += -off & 3
+    cache = _dec_names
+    block = cache.block
+    if cache.start == off and block and data[off + 4:off + 4 + len(block)] == block:
+        return sec, nanosec, frame_id, cache.names, off + len(block)
+    start = off
+    (count,) = _U32.unpack_from(data, off + 4)
+    if 8 * count > len(data):
+        raise _Malformed
+    off += 4
+    name_list = []
+    for _ in range(count):
+        text, off = _read_string(data, off)
+        name_list.append(text)
+    cache.names, cache.block, cache.start = tuple(name_list), data[start + 4:off + 4], start
+    return sec, nanosec, frame_id, cache.names, off
+
+
 def decode_joint_state(data: bytes) -> JointState:
     """JointState from XCDR1 bytes, equal to ``JointState.deserialize(data)``."""
     try:
         data = bytes(data)
-        if data[:4] != _LE_HEADER:
-            raise _Malformed
-        sec, nanosec = _TIME.unpack_from(data, 4)
-        frame_id, off = _read_string(data, 8)
-        off += -off & 3
-        cache = _dec_names
-        block = cache.block
-        if cache.start == off and block and data[off + 4:off + 4 + len(block)] == block:
-            names = list(cache.names)
-            off += len(block)
-        else:
-            start = off
-            (count,) = _U32.unpack_from(data, off + 4)
-            if 8 * count > len(data):
-                raise _Malformed
-            off += 4
-            name_list = []
-            for _ in range(count):
-                text, off = _read_string(data, off)
-                name_list.append(text)
-            cache.names, cache.block, cache.start = tuple(name_list), data[start + 4:off + 4], start
-            names = name_list
+        sec, nanosec, frame_id, names, off = _joint_state_head(data)
         position, off = _read_doubles(data, off)
         velocity, off = _read_doubles(data, off)
         effort, off = _read_doubles(data, off)
     except (_Malformed, struct.error, UnicodeDecodeError, IndexError):
         return JointState.deserialize(data)
     header = _new(Header, stamp=_new(Time, sec=sec, nanosec=nanosec), frame_id=frame_id)
-    return _new(JointState, header=header, name=names, position=position, velocity=velocity, effort=effort)
+    return _new(JointState, header=header, name=list(names), position=position, velocity=velocity, effort=effort)
+
+
+class JointStateArrays(NamedTuple):
+    """What a joint-state consumer of the 1 kHz loop reads of a ``sensor_msgs/JointState``: the
+    stamp (s, ns), the names (a tuple; the same object while the names repeat) and the positions
+    (rad or m) and velocities (rad/s or m/s) as read-only float64 arrays (effort and frame_id are
+    not read)."""
+    sec: int
+    nanosec: int
+    name: Tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+
+
+_NO_VALUES = np.zeros(0)
+_NO_VALUES.flags.writeable = False
+
+
+def _read_array(data: bytes, off: int) -> Tuple[np.ndarray, int]:
+    """sequence<float64> at payload ``off`` as a read-only array view of ``data``, new offset."""
+    off += -off & 3
+    (n,) = _U32.unpack_from(data, off + 4)
+    off += 4
+    if n == 0:
+        return _NO_VALUES, off
+    off += -off & 7
+    if off + 4 + 8 * n > len(data):
+        raise _Malformed
+    return np.frombuffer(data, '<f8', n, off + 4), off + 8 * n
+
+
+def decode_joint_state_arrays(data: bytes) -> JointStateArrays:
+    """:class:`JointStateArrays` from XCDR1 bytes: the plain layout read in place (names cached by
+    their bytes, the values as array views), anything else through ``JointState.deserialize``
+    (which raises for a malformed sample); the values equal that message's."""
+    try:
+        data = bytes(data)
+        sec, nanosec, _frame, names, off = _joint_state_head(data)
+        position, off = _read_array(data, off)
+        velocity, off = _read_array(data, off)
+        _read_array(data, off)                  # effort: not read, but a truncated one is not the plain layout
+    except (_Malformed, struct.error, UnicodeDecodeError, IndexError, ValueError):
+        msg = JointState.deserialize(data)
+        return JointStateArrays(int(msg.header.stamp.sec), int(msg.header.stamp.nanosec), tuple(msg.name),
+                                np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float))
+    return JointStateArrays(sec, nanosec, names, position, velocity)
 
 
 def decode_float64_multi_array(data: bytes) -> Float64MultiArray:

@@ -55,6 +55,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple, Type, TypeVar, Union
 
 from ..errors import InputError
+from . import messages as msgs
 from .parameters import OnSetCallback, SetParametersResult
 
 M = TypeVar('M')
@@ -176,6 +177,11 @@ class Timer(abc.ABC):
     def cancel(self) -> None:
         """Stop the timer; it never fires again."""
 
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Restart the period from now, re-activating a cancelled timer (as rclpy's ``Timer.reset``):
+        a watchdog re-armed by each arrival fires only once arrivals stop."""
+
 
 class _StderrHandler(logging.StreamHandler):
     """Writes to whatever ``sys.stderr`` is at the time of the call (works under capture)."""
@@ -281,8 +287,11 @@ class Transport(abc.ABC):
 
     @abc.abstractmethod
     def create_subscription(self, msg_type: Type[M], topic: str, callback: Callable[[M], None],
-                            qos: QoS = QoS.STREAM) -> Subscription:
-        """``callback(msg)`` on the spin thread for every message received."""
+                            qos: QoS = QoS.STREAM, decode: Optional[Callable[[bytes], Any]] = None) -> Subscription:
+        """``callback(msg)`` on the spin thread for every message received. ``decode``: a function of
+        the sample's CDR bytes (with the encapsulation header) used in place of the generic
+        deserialisation (e.g. ``fixed_cdr.decode_joint_state_arrays``); the callback gets what it
+        returns, and a sample it raises for is dropped and counted as malformed."""
 
     @abc.abstractmethod
     def create_serialized_subscription(self, msg_type: Union[str, type], topic: str,
@@ -303,6 +312,12 @@ class Transport(abc.ABC):
     @abc.abstractmethod
     def get_topic_names_and_types(self) -> List[TopicInfo]:
         """ROS topics currently announced on the bus (by any process), sorted by name."""
+
+    @staticmethod
+    def malformed_warning(count: int, topic: str, msg_type: type, exc: Exception) -> str:
+        """The (rate-limited) warning of a dropped sample that did not decode."""
+        return (f'dropped {count} malformed sample(s) on {topic} (not a {msgs.ros_type_name(msg_type)}): '
+                f'{type(exc).__name__}: {exc}')
 
     @property
     def malformed_samples(self) -> int:

@@ -104,6 +104,9 @@ class _RosTimer(Timer):
     def cancel(self) -> None:
         self.timer.cancel()
 
+    def reset(self) -> None:
+        self.timer.reset()
+
 
 class RosTransport(Transport):
     """A ROS node on rclpy (see module docstring)."""
@@ -136,6 +139,7 @@ class RosTransport(Transport):
         self.executor.add_node(self.node)
         self._shutdown = threading.Event()
         self._woken = False
+        self._malformed = 0       # samples a subscription's own ``decode`` raised for (dropped)
 
     # ---- names
     def resolve_topic_name(self, topic: str) -> str:
@@ -146,10 +150,27 @@ class RosTransport(Transport):
         return _RosPublisher(self.node, msg_type, topic, qos)
 
     def create_subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
-                            qos: QoS = QoS.STREAM) -> Subscription:
-        guarded = self._guarded(f'subscription callback of {topic}', lambda m: callback(from_ros(m, msg_type)))
-        sub = self.node.create_subscription(ros_class(msgs.ros_type_name(msg_type)), topic, guarded, ros_qos(qos))
+                            qos: QoS = QoS.STREAM, decode: Optional[Callable[[bytes], Any]] = None) -> Subscription:
+        if decode is None:
+            guarded = self._guarded(f'subscription callback of {topic}', lambda m: callback(from_ros(m, msg_type)))
+        else:                       # serialized delivery, our decoder: no rclpy message, no conversion
+            def decoded(data: bytes) -> None:
+                try:
+                    value = decode(bytes(data))
+                except Exception as exc:  # noqa: BLE001 - a foreign writer's bad sample must not stop the node
+                    self._malformed += 1
+                    self.logger.warning(self.malformed_warning(self._malformed, topic, msg_type, exc),
+                                        throttle_duration_sec=5.0, throttle_key=topic)
+                    return
+                callback(value)
+            guarded = self._guarded(f'subscription callback of {topic}', decoded)
+        sub = self.node.create_subscription(ros_class(msgs.ros_type_name(msg_type)), topic, guarded, ros_qos(qos),
+                                            raw=decode is not None)
         return _RosSubscription(sub, msg_type, topic, qos)
+
+    @property
+    def malformed_samples(self) -> int:
+        return self._malformed
 
     def create_serialized_subscription(self, msg_type: Union[str, type], topic: str,
                                        callback: Callable[[bytes, ReceivedInfo], None],
