@@ -1,6 +1,7 @@
 """Transport-floor stand-in for the servo in ``bench_servo_loop.py``: answers every joint state at once.
 
-Same topics, QoS, reader depth, command layout (source stamp) and process structure as
+Same topics, QoS, reader depth, receive path (the joint state decoded straight into arrays),
+command layout (source stamp) and process structure as
 ``cartesian_stiffness_servo`` with trigger joint_state, but no control law: the command is the
 gravity torque of the sim's start configuration (Nm, computed once), so the arm roughly holds
 still. What this loop misses is what the machine, the two DDS hops and the Python message
@@ -20,9 +21,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from vsa_cubebot_control.arm_setup import load_arm  # noqa: E402
 from vsa_cubebot_control.nodes._effort_commands import command_dimension, command_label  # noqa: E402
 from vsa_cubebot_control.nodes._realtime import freeze_startup_objects  # noqa: E402
-from vsa_cubebot_control.nodes._stamps import stamp_ns  # noqa: E402
 from vsa_cubebot_control.nodes.cartesian_stiffness_servo import LATEST  # noqa: E402
 from vsa_cubebot_control.transport import QoS, Transport, run_node  # noqa: E402
+from vsa_cubebot_control.transport.fixed_cdr import decode_joint_state_arrays  # noqa: E402
 from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, MultiArrayLayout  # noqa: E402
 
 
@@ -38,11 +39,14 @@ class LoopEchoNode:
         self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(self.n, 0)]),
                                       data=np.asarray(gravity, dtype=float).tolist())
         self.pub = transport.create_publisher(Float64MultiArray, '/effort_controller/commands', QoS.COMMAND)
-        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, LATEST)
+        # the servo's own receive path: the joint state read straight into arrays
+        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, LATEST,
+                                      decode=decode_joint_state_arrays)
         freeze_startup_objects()
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        self._msg.layout.dim[0].label = command_label(stamp_ns(msg.header.stamp))   # as the servo does
+    def _on_joint_state(self, msg) -> None:
+        stamp = msg.sec * 1_000_000_000 + msg.nanosec                          # (a fixed_cdr.JointStateArrays)
+        self._msg.layout.dim[0].label = command_label(stamp)                   # as the servo does
         self.pub.publish(self._msg)
 
 

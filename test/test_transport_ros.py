@@ -279,3 +279,66 @@ def test_timer_reset_on_rclpy():
         assert ticks[0] - last_reset >= 0.19
     finally:
         tr.shutdown()
+
+
+def _loop_messages():
+    """Random messages of every type fixed_cdr encodes (what the ros backend now publishes as bytes)."""
+    import numpy as np
+    rng = np.random.default_rng(7)
+    for i in range(40):
+        n = int(rng.integers(0, 9))
+        stamp = m.Time(sec=int(rng.integers(0, 2**31)), nanosec=int(rng.integers(0, 10**9)))
+        header = m.Header(stamp=stamp, frame_id='f' * int(rng.integers(0, 6)))
+        vals = lambda k: [float(v) for v in rng.normal(size=k)]      # noqa: E731
+        yield m.JointState(header=header, name=[f'j{k}' * (k + 1) for k in range(n)], position=vals(n),
+                           velocity=vals(n if i % 3 else 0), effort=vals(n if i % 2 else 0))
+        yield m.Float64MultiArray(layout=m.MultiArrayLayout(dim=[m.MultiArrayDimension(f'joints stamp={i}', n, n)]),
+                                  data=vals(n))
+        yield m.PoseStamped(header=header, pose=m.Pose(position=m.Point(*vals(3)), orientation=m.Quaternion(*vals(4))))
+        yield m.WrenchStamped(header=header, wrench=m.Wrench(force=m.Vector3(*vals(3)), torque=m.Vector3(*vals(3))))
+        yield m.MarkerArray(markers=[m.Marker(
+            header=header, ns='ns', id=k, type=int(rng.integers(0, 12)), action=0,
+            pose=m.Pose(position=m.Point(*vals(3)), orientation=m.Quaternion(*vals(4))), scale=m.Vector3(*vals(3)),
+            color=m.ColorRGBA(0.25, 0.5, 1.0, 1.0), lifetime=m.Duration(sec=1, nanosec=5), frame_locked=bool(k % 2),
+            points=[m.Point(*vals(3)) for _ in range(k)], colors=[m.ColorRGBA(1.0, 0.0, 0.5, 1.0)] * (k % 2),
+            text='t' * k, mesh_resource='') for k in range(n % 4)])
+        yield m.DiagnosticArray(header=header, status=[m.DiagnosticStatus(
+            level=int(rng.integers(0, 4)), name='n' * (k + 1), message='msg', hardware_id='hw',
+            values=[m.KeyValue(key='k', value=str(v)) for v in vals(k)]) for k in range(n % 3)])
+
+
+def test_fixed_layout_bytes_are_what_rclpy_reads_and_writes():
+    """The ros backend publishes fixed_cdr's bytes for these types and decodes rclpy's bytes with it:
+    rclpy deserialises ours to the same message, and ours read rclpy's serialisation back."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from vsa_cubebot_control.transport.fixed_cdr import DECODERS, ENCODERS
+    from vsa_cubebot_control.transport.ros_backend import from_ros, ros_class, to_ros
+    seen = set()
+    for msg in _loop_messages():
+        cls = type(msg)
+        seen.add(cls)
+        ros_type = ros_class(m.ros_type_name(cls))
+        assert from_ros(deserialize_message(ENCODERS[cls](msg), ros_type), cls) == msg
+        if cls in DECODERS:
+            assert DECODERS[cls](serialize_message(to_ros(msg))) == msg
+    assert seen == set(ENCODERS)
+
+
+def test_loop_messages_cross_rclpy_nodes_through_the_fixed_codec():
+    """rclpy publisher -> rclpy subscriber, both through fixed_cdr: the values arrive unchanged."""
+    import time
+    a = create_transport('ros_fixed_pub', backend='ros')
+    b = create_transport('ros_fixed_sub', backend='ros')
+    try:
+        got = []
+        b.create_subscription(m.JointState, '/ros_fixed_states', got.append, QoS.STREAM)
+        pub = a.create_publisher(m.JointState, '/ros_fixed_states', QoS.STREAM)
+        assert spin_until([a, b], lambda: pub.get_subscription_count() == 1, 10)
+        sent = m.JointState(header=m.Header(stamp=m.Time(sec=3, nanosec=4), frame_id='base'), name=['a', 'b'],
+                            position=[1.5, -2.25], velocity=[0.125, 0.0], effort=[])
+        pub.publish(sent)
+        time.sleep(0.01)
+        assert spin_until([b], lambda: got, 10)
+        assert got[0] == sent and type(got[0].position) is list
+    finally:
+        a.shutdown(), b.shutdown()

@@ -30,6 +30,7 @@ from rclpy.subscription import Subscription as RclpySubscription
 
 from ..errors import InputError
 from . import messages as msgs
+from .fixed_cdr import DECODERS, ENCODERS
 from .interface import (BEST_EFFORT, KEEP_ALL, TRANSIENT_LOCAL, NodeLogger, Publisher, QoS, ReceivedInfo,
                         Service, Subscription, Timer, TopicInfo, Transport)
 from .parameters import OnSetCallback, SetParametersResult, _as_result, check_range, type_of
@@ -71,11 +72,13 @@ class _RosPublisher(Publisher):
     def __init__(self, node: Node, msg_type: type, topic: str, qos: QoS) -> None:
         self.msg_type, self.topic, self.qos = msg_type, topic, qos
         self.pub = node.create_publisher(ros_class(msgs.ros_type_name(msg_type)), topic, ros_qos(qos.for_writer()))
+        # the servo loop's messages: fixed_cdr's bytes (what rclpy would serialise), no rclpy message
+        self._encode = ENCODERS.get(msg_type)
 
     def publish(self, msg: Any) -> None:
         if type(msg) is not self.msg_type:
             raise InputError(f'message for {self.topic}', type(msg).__name__, self.msg_type.__name__)
-        self.pub.publish(to_ros(msg))
+        self.pub.publish(self._encode(msg) if self._encode is not None else to_ros(msg))
 
     def publish_serialized(self, data: bytes) -> None:
         self.pub.publish(bytes(data))
@@ -151,6 +154,7 @@ class RosTransport(Transport):
 
     def create_subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
                             qos: QoS = QoS.STREAM, decode: Optional[Callable[[bytes], Any]] = None) -> Subscription:
+        decode = decode or DECODERS.get(msg_type)   # the servo loop's messages: fixed_cdr, as on dds
         if decode is None:
             guarded = self._guarded(f'subscription callback of {topic}', lambda m: callback(from_ros(m, msg_type)))
         else:                       # serialized delivery, our decoder: no rclpy message, no conversion
