@@ -224,3 +224,37 @@ def test_demo_ctrl_c_stops_everything_and_leaves_no_partial_files(tmp_path):
     left = sorted(p.name for p in out.iterdir()) if out.exists() else []
     assert not [n for n in left if n.endswith(('.part', '.tmp')) or n.startswith('.')], left
     assert 'report.json' not in left
+
+
+def test_demos_started_together_never_take_the_same_domain():
+    """Two demos that probe at the same moment both find a free domain; the claim (a flock held by
+    the demo's process) makes the second skip the first's. A claimed domain is skipped, a released
+    claim is free again."""
+    import subprocess
+    import sys
+    from vsa_cubebot_control.experiments import graph_demo
+
+    class Order(random.Random):
+        def __init__(self, first):
+            super().__init__(1)
+            self.first = first
+
+        def sample(self, population, k):
+            rest = [d for d in population if d != self.first]
+            return [self.first] + rest[:k - 1]
+    domain = random.SystemRandom().randint(101, 200)
+    holder = subprocess.Popen([sys.executable, '-c', 'import sys, time\n'
+                               'from vsa_cubebot_control.experiments import graph_demo as g\n'
+                               f'assert g._claim_domain({domain})\nprint("claimed", flush=True)\ntime.sleep(60)'],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == 'claimed'
+        other = graph_demo.isolated_domain(rng=Order(domain))
+        assert other != domain and 101 <= other <= 200
+        graph_demo._DOMAIN_CLAIMS.pop(other).close()
+    finally:
+        holder.kill()
+        holder.wait()
+    again = graph_demo.isolated_domain(rng=Order(domain))             # its process is gone: free again
+    assert again == domain or graph_demo.other_participants(domain, wait_s=0.4) > 0   # (or another test's there)
+    graph_demo._DOMAIN_CLAIMS.pop(again).close()

@@ -307,13 +307,41 @@ def demo_options(args) -> DemoOptions:
                        animation_fps=float(fps))
 
 
+#: domain claims held by this process (an open, flock-ed file each): released when it exits
+_DOMAIN_CLAIMS: Dict[int, Any] = {}
+
+
+def _claim_domain(domain: int) -> bool:
+    """Claim ``domain`` among the demos of this machine (an exclusive flock on a file in the temp
+    directory, held until this process exits): two demos started at the same moment both find a
+    domain without participants, and without the claim they may take the same one."""
+    import fcntl
+    import tempfile
+    if domain in _DOMAIN_CLAIMS:
+        return True
+    try:
+        fh = open(os.path.join(tempfile.gettempdir(), f'vsa_cubebot_domain_{domain}.lock'), 'a')
+    except OSError:
+        return True                  # no shared temp directory: the participant probe alone decides
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        return False
+    _DOMAIN_CLAIMS[domain] = fh
+    return True
+
+
 def isolated_domain(tries: int = 8, rng: Optional[random.Random] = None) -> int:
-    """A random ROS_DOMAIN_ID in 101..200 on which no DDS participant answers (VsaCubebotError if
-    ``tries`` random domains are all in use)."""
+    """A random ROS_DOMAIN_ID in 101..200 that no other demo on this machine has claimed and on which
+    no DDS participant answers (VsaCubebotError if ``tries`` random domains are all in use)."""
     rng = rng or random.SystemRandom()
     for domain in rng.sample(range(101, 201), tries):
+        if not _claim_domain(domain):
+            continue
         if other_participants(domain, wait_s=0.4) == 0:
             return domain
+        _DOMAIN_CLAIMS.pop(domain).close()
     raise VsaCubebotError(f'demo: {tries} random ROS domains in 101..200 all have participants; pass --domain-id')
 
 
