@@ -51,6 +51,51 @@ def stop_together(procs, sig=signal.SIGINT, timeout=20):
     return out
 
 
+def check_decoder_subscription(a, b, topic: str, bad_sample: int) -> None:
+    """Transport ``a`` publishes three JointStates on ``topic`` to ``b``'s subscription with
+    ``decode=fixed_cdr.decode_joint_state_arrays`` (made to raise for the ``bad_sample``-th sample,
+    1-based): the other two arrive as JointStateArrays with their values, the bad one is dropped
+    and counted in ``b.malformed_samples``."""
+    from vsa_cubebot_control.transport import QoS
+    from vsa_cubebot_control.transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
+    from vsa_cubebot_control.transport.messages import JointState
+    got, calls = [], []
+
+    def decode(data):
+        calls.append(data)
+        if len(calls) == bad_sample:
+            raise ValueError('not the layout we expect')
+        return decode_joint_state_arrays(data)
+    b.create_subscription(JointState, topic, got.append, QoS.STREAM, decode=decode)
+    pub = a.create_publisher(JointState, topic, QoS.STREAM)
+    assert spin_until([a, b], lambda: pub.get_subscription_count() == 1, 10)
+    for i in range(3):
+        pub.publish(JointState(name=['j1', 'j2'], position=[float(i), -1.0], velocity=[0.5, 0.25]))
+        time.sleep(0.01)
+    assert spin_until([b], lambda: len(got) == 2, 10), got
+    assert all(type(g) is JointStateArrays for g in got)
+    kept = [float(i) for i in range(3) if i != bad_sample - 1]
+    assert [g.position.tolist() for g in got] == [[x, -1.0] for x in kept]
+    assert got[0].name == ('j1', 'j2') and got[1].velocity.tolist() == [0.5, 0.25]
+    assert b.malformed_samples == 1 and b.ok()
+
+
+def check_timer_reset(tr, period_s: float = 0.2):
+    """A ``period_s`` timer of ``tr`` reset every ~10 ms for 2.5 periods never fires; after the last
+    reset it fires one period later. Returns (timer, tick times)."""
+    ticks = []
+    timer = tr.create_timer(period_s, lambda: ticks.append(time.monotonic()))
+    end = time.monotonic() + 2.5 * period_s
+    while time.monotonic() < end:
+        timer.reset()
+        last_reset = time.monotonic()
+        spin_until([tr], lambda: False, 0.01)
+    assert ticks == []
+    assert spin_until([tr], lambda: ticks, 10 * period_s)
+    assert ticks[0] - last_reset >= period_s * 0.95
+    return timer, ticks
+
+
 def spin_until(transports, predicate, timeout):
     """Spin every transport until ``predicate()`` holds or ``timeout`` s pass; returns predicate()."""
     deadline = time.monotonic() + timeout

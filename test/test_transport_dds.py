@@ -15,7 +15,7 @@ import pytest
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
-from proc_util import make_env, spin_until, stop
+from proc_util import check_decoder_subscription, check_timer_reset, make_env, spin_until, stop
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
 from vsa_cubebot_control.transport.messages import JointState, Parameter, ParameterValue, String, type_hash
 from vsa_cubebot_control.transport.messages import SetParametersResult as SetParametersResultMsg
@@ -534,26 +534,9 @@ def test_node_list_sees_other_processes_and_forgets_them(env):
 def test_own_decoder_subscription_delivers_its_result_and_counts_what_it_raises(capfd):
     """``create_subscription(..., decode=f)``: the callback gets f(bytes) (here fixed_cdr's JointState
     arrays); a sample f raises for is dropped, counted in ``malformed_samples`` and logged by topic."""
-    from vsa_cubebot_control.transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
     a, b = node('decode_pub'), node('decode_sub')
     try:
-        got, calls = [], []
-
-        def decode(data):
-            calls.append(data)
-            if len(calls) == 2:
-                raise ValueError('not the layout we expect')
-            return decode_joint_state_arrays(data)
-        b.create_subscription(JointState, '/decoded_states', got.append, QoS.STREAM, decode=decode)
-        pub = a.create_publisher(JointState, '/decoded_states', QoS.STREAM)
-        assert spin_until([a, b], lambda: pub.get_subscription_count() == 1, 5)
-        for i in range(3):
-            pub.publish(JointState(name=['j1', 'j2'], position=[float(i), -1.0], velocity=[0.5, 0.25]))
-        assert spin_until([b], lambda: len(got) == 2, 5), got
-        assert all(type(g) is JointStateArrays for g in got)
-        assert [g.position.tolist() for g in got] == [[0.0, -1.0], [2.0, -1.0]]
-        assert got[0].name == ('j1', 'j2') and got[1].velocity.tolist() == [0.5, 0.25]
-        assert b.malformed_samples == 1 and b.ok()
+        check_decoder_subscription(a, b, '/decoded_states', bad_sample=2)
         err = capfd.readouterr().err
         assert 'malformed sample' in err and '/decoded_states' in err and 'not the layout we expect' in err
     finally:
@@ -565,16 +548,7 @@ def test_timer_reset_restarts_the_period_and_reactivates():
     arrivals stop it fires one period later; reset re-activates a cancelled timer (as rclpy)."""
     tr = node('reset_node')
     try:
-        ticks = []
-        timer = tr.create_timer(0.2, lambda: ticks.append(time.monotonic()))
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            timer.reset()
-            last_reset = time.monotonic()
-            spin_until([tr], lambda: False, 0.01)
-        assert ticks == []
-        assert spin_until([tr], lambda: ticks, 2)
-        assert ticks[0] - last_reset >= 0.199
+        timer, ticks = check_timer_reset(tr)
         timer.cancel()
         n = len(ticks)
         spin_until([tr], lambda: False, 0.3)

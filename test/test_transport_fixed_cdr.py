@@ -145,20 +145,6 @@ def test_joint_state_arrays_take_the_fixed_path_and_keep_the_names_object(monkey
     assert not second.position.flags.writeable           # a view of the sample: a consumer copies
 
 
-@pytest.mark.parametrize('cut', [0, 3, 4, 11, 20, 40, -9, -1])
-def test_truncated_buffers_fail_for_the_arrays_as_the_generic_decoder(cut):
-    raw = m.JointState(header=m.Header(stamp=m.Time(sec=3), frame_id='base'), name=['a', 'b'],
-                       position=[1.0, 2.0], velocity=[0.0, 0.5], effort=[1.0, 1.0]).serialize()
-    bad = raw[:cut]
-    try:
-        expected = m.JointState.deserialize(bad)
-    except Exception as exc:   # noqa: BLE001 - whatever cyclonedds raises, we raise the same
-        with pytest.raises(type(exc)):
-            fc.decode_joint_state_arrays(bad)
-    else:
-        _arrays_equal_message(fc.decode_joint_state_arrays(bad), expected)
-
-
 def test_big_endian_joint_state_arrays_go_through_the_generic_decoder():
     be = b'\x00\x00\x00\x00' + struct.pack('>iiI', 4, 9, 1) + b'\x00\x00\x00\x00' + struct.pack('>I', 1) \
         + struct.pack('>I', 2) + b'a\x00\x00\x00' + struct.pack('>I', 1) + struct.pack('>d', math.pi) \
@@ -216,17 +202,22 @@ def test_numpy_values_encode_like_lists():
 
 
 @pytest.mark.parametrize('cut', [0, 3, 4, 11, 20, 40, -9, -1])
-def test_truncated_buffers_fail_as_the_generic_decoder(cut):
+@pytest.mark.parametrize('decoder', ['message', 'arrays'])
+def test_truncated_buffers_fail_as_the_generic_decoder(cut, decoder):
     raw = m.JointState(header=m.Header(stamp=m.Time(sec=3), frame_id='base'), name=['a', 'b'],
                        position=[1.0, 2.0], velocity=[0.0, 0.5], effort=[1.0, 1.0]).serialize()
     bad = raw[:cut]
+    decode = fc.decode_joint_state if decoder == 'message' else fc.decode_joint_state_arrays
     try:
         expected = m.JointState.deserialize(bad)
     except Exception as exc:   # noqa: BLE001 - whatever cyclonedds raises, we raise the same
         with pytest.raises(type(exc)):
-            fc.decode_joint_state(bad)
+            decode(bad)
     else:
-        assert fc.decode_joint_state(bad) == expected
+        if decoder == 'message':
+            assert decode(bad) == expected
+        else:
+            _arrays_equal_message(decode(bad), expected)
 
 
 def test_big_endian_goes_to_the_generic_decoder():

@@ -7,7 +7,7 @@ import pytest
 
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
 from vsa_cubebot_control.transport import messages as m
-from proc_util import spin_until
+from proc_util import check_decoder_subscription, check_timer_reset, spin_until
 from ros2_util import requires_rclpy
 
 pytestmark = [pytest.mark.rclpy, requires_rclpy]
@@ -235,28 +235,10 @@ def test_parameter_range_and_read_only_on_rclpy():
 def test_own_decoder_subscription_on_rclpy():
     """As on dds: ``decode=`` makes a serialized rclpy subscription whose callback gets the decoder's
     result (no rclpy message, no conversion); a sample it raises for is dropped and counted."""
-    import time
-    from vsa_cubebot_control.transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
     a = create_transport('ros_decode_pub', backend='ros')
     b = create_transport('ros_decode_sub', backend='ros')
     try:
-        got, calls = [], []
-
-        def decode(data):
-            calls.append(data)
-            if len(calls) == 1:
-                raise ValueError('not the layout we expect')
-            return decode_joint_state_arrays(data)
-        b.create_subscription(m.JointState, '/ros_decoded', got.append, QoS.STREAM, decode=decode)
-        pub = a.create_publisher(m.JointState, '/ros_decoded', QoS.STREAM)
-        assert spin_until([a, b], lambda: pub.get_subscription_count() == 1, 10)
-        for i in range(3):
-            pub.publish(m.JointState(name=['j1', 'j2'], position=[float(i), -1.0], velocity=[0.5, 0.25]))
-            time.sleep(0.01)
-        assert spin_until([b], lambda: len(got) == 2, 10), got
-        assert all(type(g) is JointStateArrays for g in got)
-        assert [g.position.tolist() for g in got] == [[1.0, -1.0], [2.0, -1.0]] and got[0].name == ('j1', 'j2')
-        assert b.malformed_samples == 1
+        check_decoder_subscription(a, b, '/ros_decoded', bad_sample=1)
     finally:
         a.shutdown(), b.shutdown()
 
@@ -264,19 +246,9 @@ def test_own_decoder_subscription_on_rclpy():
 def test_timer_reset_on_rclpy():
     """rclpy's Timer.reset behind ``Timer.reset``: reset every ~10 ms, a 200 ms timer never fires;
     after the last reset it fires one period later."""
-    import time
     tr = create_transport('ros_reset', backend='ros')
     try:
-        ticks = []
-        timer = tr.create_timer(0.2, lambda: ticks.append(time.monotonic()))
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            timer.reset()
-            last_reset = time.monotonic()
-            spin_until([tr], lambda: False, 0.01)
-        assert ticks == []
-        assert spin_until([tr], lambda: ticks, 3)
-        assert ticks[0] - last_reset >= 0.19
+        check_timer_reset(tr)
     finally:
         tr.shutdown()
 
