@@ -30,6 +30,7 @@ from rclpy.subscription import Subscription as RclpySubscription
 
 from ..errors import InputError
 from . import messages as msgs
+from .fixed_cdr import DECODERS, ENCODERS
 from .interface import (BEST_EFFORT, KEEP_ALL, TRANSIENT_LOCAL, NodeLogger, Publisher, QoS, ReceivedInfo,
                         Service, Subscription, Timer, TopicInfo, Transport)
 from .parameters import OnSetCallback, SetParametersResult, _as_result, check_range, type_of
@@ -71,11 +72,13 @@ class _RosPublisher(Publisher):
     def __init__(self, node: Node, msg_type: type, topic: str, qos: QoS) -> None:
         self.msg_type, self.topic, self.qos = msg_type, topic, qos
         self.pub = node.create_publisher(ros_class(msgs.ros_type_name(msg_type)), topic, ros_qos(qos.for_writer()))
+        # the servo loop's messages: fixed_cdr's bytes (what rclpy would serialise), no rclpy message
+        self._encode = ENCODERS.get(msg_type)
 
     def publish(self, msg: Any) -> None:
         if type(msg) is not self.msg_type:
             raise InputError(f'message for {self.topic}', type(msg).__name__, self.msg_type.__name__)
-        self.pub.publish(to_ros(msg))
+        self.pub.publish(self._encode(msg) if self._encode is not None else to_ros(msg))
 
     def publish_serialized(self, data: bytes) -> None:
         self.pub.publish(bytes(data))
@@ -103,6 +106,9 @@ class _RosTimer(Timer):
 
     def cancel(self) -> None:
         self.timer.cancel()
+
+    def reset(self) -> None:
+        self.timer.reset()
 
 
 class RosTransport(Transport):
@@ -136,6 +142,7 @@ class RosTransport(Transport):
         self.executor.add_node(self.node)
         self._shutdown = threading.Event()
         self._woken = False
+        self._malformed = 0       # samples a subscription's own ``decode`` raised for (dropped)
 
     # ---- names
     def resolve_topic_name(self, topic: str) -> str:
@@ -146,10 +153,28 @@ class RosTransport(Transport):
         return _RosPublisher(self.node, msg_type, topic, qos)
 
     def create_subscription(self, msg_type: type, topic: str, callback: Callable[[Any], None],
-                            qos: QoS = QoS.STREAM) -> Subscription:
-        guarded = self._guarded(f'subscription callback of {topic}', lambda m: callback(from_ros(m, msg_type)))
-        sub = self.node.create_subscription(ros_class(msgs.ros_type_name(msg_type)), topic, guarded, ros_qos(qos))
+                            qos: QoS = QoS.STREAM, decode: Optional[Callable[[bytes], Any]] = None) -> Subscription:
+        decode = decode or DECODERS.get(msg_type)   # the servo loop's messages: fixed_cdr, as on dds
+        if decode is None:
+            guarded = self._guarded(f'subscription callback of {topic}', lambda m: callback(from_ros(m, msg_type)))
+        else:                       # serialized delivery, our decoder: no rclpy message, no conversion
+            def decoded(data: bytes) -> None:
+                try:
+                    value = decode(bytes(data))
+                except Exception as exc:  # noqa: BLE001 - a foreign writer's bad sample must not stop the node
+                    self._malformed += 1
+                    self.logger.warning(self.malformed_warning(self._malformed, topic, msg_type, exc),
+                                        throttle_duration_sec=5.0, throttle_key=topic)
+                    return
+                callback(value)
+            guarded = self._guarded(f'subscription callback of {topic}', decoded)
+        sub = self.node.create_subscription(ros_class(msgs.ros_type_name(msg_type)), topic, guarded, ros_qos(qos),
+                                            raw=decode is not None)
         return _RosSubscription(sub, msg_type, topic, qos)
+
+    @property
+    def malformed_samples(self) -> int:
+        return self._malformed
 
     def create_serialized_subscription(self, msg_type: Union[str, type], topic: str,
                                        callback: Callable[[bytes, ReceivedInfo], None],
