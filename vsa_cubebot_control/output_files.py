@@ -39,3 +39,17 @@ def atomic_write_text(path: PathLike, text: str) -> Path:
             fh.write(text)
     return atomic_output(path, write)
 
+
+
+def exclusive_lock(path: PathLike):
+    """An open handle on ``path`` holding an exclusive ``flock`` (kept while the handle is open, and
+    released when the process ends), or None if another process holds it; OSError if the file
+    cannot be opened. The file's content is never written."""
+    import fcntl
+    fh = open(path, 'a')
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        return None
+    return fh

@@ -30,7 +30,7 @@ from ..config_files import load_parameters, share_file
 from ..errors import InputError, VsaCubebotError
 from ..launcher import Launcher, NodeProcess
 from ..metrics.drawing import REPORT_FIELDS
-from ..output_files import atomic_write_text
+from ..output_files import atomic_write_text, exclusive_lock
 from ..topics import CONTRACT_QOS
 from ..transport import QoS, create_transport
 from ..transport import messages as msgs
@@ -315,18 +315,14 @@ def _claim_domain(domain: int) -> bool:
     """Claim ``domain`` among the demos of this machine (an exclusive flock on a file in the temp
     directory, held until this process exits): two demos started at the same moment both find a
     domain without participants, and without the claim they may take the same one."""
-    import fcntl
     import tempfile
     if domain in _DOMAIN_CLAIMS:
         return True
     try:
-        fh = open(os.path.join(tempfile.gettempdir(), f'vsa_cubebot_domain_{domain}.lock'), 'a')
+        fh = exclusive_lock(os.path.join(tempfile.gettempdir(), f'vsa_cubebot_domain_{domain}.lock'))
     except OSError:
         return True                  # no shared temp directory: the participant probe alone decides
-    try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        fh.close()
+    if fh is None:
         return False
     _DOMAIN_CLAIMS[domain] = fh
     return True
