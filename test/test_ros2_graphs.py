@@ -261,7 +261,9 @@ def test_servo_loop_closes(loop_starter, servo_backend, sim_backend):
         taus = np.array(probe.commands[n0:])
         assert taus.shape[0] >= 5 and taus.shape[1] == 7
         assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= LIMIT + 1e-9)
-        assert probe.t.spin_until(lambda: len(probe.modes) > 0, 10) and probe.modes[-1] == 'servo', probe.modes[-5:]
+        # the servo's own report: servo mode (on a loaded 2-core machine an rclpy loop stalls past the 0.5 s
+        # stale timeout now and then, and the servo reports fallback until the next joint state: wait for it)
+        assert probe.t.spin_until(lambda: probe.modes and probe.modes[-1] == 'servo', 20), probe.modes[-5:]
     finally:
         probe.t.shutdown()
         results = []
