@@ -1210,8 +1210,91 @@ static PyTypeObject KernelType = {
     .tp_new = PyType_GenericNew,
 };
 
+/* ------------------------------------------------------------------ inverse kinematics (ik.py) */
+/* ik_step(J, p, R, p_d, R_d, q, tol, damping, max_step) -> residual^2 or None.
+ * One damped-least-squares iteration of ik.solve_ik (world-frame error, no elbow row), on the
+ * tool pose (p, R) and its world-aligned Jacobian J (6 x n) at q: e = [p_d - p; log3(R_d R^T)];
+ * if e.e >= tol^2, q += J^T (J J^T + damping I)^-1 e (in place), scaled to a norm of at most
+ * max_step. Returns e.e; None (q untouched) near a rotation error of pi or for a matrix that is
+ * not positive definite: the caller does that iteration with numpy. */
+static PyObject *ik_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)mod;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "ik_step(J, p, R, p_d, R_d, q, tol, damping, max_step)");
+        return NULL;
+    }
+    Arg A[6] = {{0}};
+    PyObject *res = NULL;
+    int err = 0;
+    double tol = get_double(args[6], &err), lam = get_double(args[7], &err), max_step = get_double(args[8], &err);
+    if (err)
+        return NULL;
+    if (PyObject_GetBuffer(args[5], &A[5].view, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+        return NULL;
+    Py_ssize_t n = A[5].view.ndim == 1 ? A[5].view.shape[0] : -1;
+    PyBuffer_Release(&A[5].view);
+    if (n < 1 || n > NMAX) {
+        PyErr_SetString(PyExc_ValueError, "q: expected a float64 array of 1 to 7 joint positions");
+        return NULL;
+    }
+    if (arg_get(&A[0], args[0], 0, "J", 2, 6, n) < 0 || arg_get(&A[1], args[1], 0, "p", 1, 3, 0) < 0
+        || arg_get(&A[2], args[2], 0, "R", 2, 3, 3) < 0 || arg_get(&A[3], args[3], 0, "p_d", 1, 3, 0) < 0
+        || arg_get(&A[4], args[4], 0, "R_d", 2, 3, 3) < 0 || arg_get(&A[5], args[5], 1, "q", 1, n, 0) < 0)
+        goto done;
+    double J[6 * NMAX], R[9], Rd[9], E[9], e[6];
+    load2(&A[0], J, 6, (int)n);
+    load2(&A[2], R, 3, 3);
+    load2(&A[4], Rd, 3, 3);
+    for (int i = 0; i < 3; i++) {
+        e[i] = at1(&A[3], i) - at1(&A[1], i);
+        for (int j = 0; j < 3; j++)          /* R_d R^T */
+            E[i * 3 + j] = Rd[i * 3] * R[j * 3] + Rd[i * 3 + 1] * R[j * 3 + 1] + Rd[i * 3 + 2] * R[j * 3 + 2];
+    }
+    if (log3(E, e + 3) < 0) {
+        res = Py_None;
+        Py_INCREF(res);
+        goto done;
+    }
+    double r2 = 0.0;
+    for (int i = 0; i < 6; i++)
+        r2 += e[i] * e[i];
+    if (r2 >= tol * tol) {
+        double G[36], L[36], step[NMAX], norm = 0.0;
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < 6; j++) {
+                double s = i == j ? lam : 0.0;
+                for (int k = 0; k < n; k++)
+                    s += J[i * n + k] * J[j * n + k];
+                G[i * 6 + j] = s;
+            }
+        if (cholesky(G, L, 6) < 0) {
+            res = Py_None;
+            Py_INCREF(res);
+            goto done;
+        }
+        chol_solve(L, e, 6);
+        mat_t_vec(J, e, step, 6, (int)n);
+        for (int k = 0; k < n; k++)
+            norm += step[k] * step[k];
+        norm = sqrt(norm);
+        double scale = norm > max_step ? max_step / norm : 1.0;
+        for (int k = 0; k < n; k++)
+            *ptr1(&A[5], k) += scale * step[k];
+    }
+    res = PyFloat_FromDouble(r2);
+done:
+    for (int i = 0; i < 6; i++)
+        arg_release(&A[i]);
+    return res;
+}
+
+static PyMethodDef module_methods[] = {
+    {"ik_step", (PyCFunction)(void (*)(void))ik_step, METH_FASTCALL, "one damped-least-squares IK iteration (servo/ik.py)"},
+    {NULL, NULL, 0, NULL}};
+
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_servo_kernel",
-                                    "compiled cycle of the Cartesian stiffness servo", -1, NULL, NULL, NULL, NULL, NULL};
+                                    "compiled cycle of the Cartesian stiffness servo", -1, module_methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__servo_kernel(void)
 {

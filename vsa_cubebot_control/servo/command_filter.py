@@ -176,15 +176,28 @@ class CommandFilter:
         (p, R) (new arrays) or None when nothing is pending."""
         if self.p_c is None:
             return None
+        p_next, R_next, s_p, s_R = self.peek_pose(p, R, dt)
+        self.commit_pose(s_p, s_R)
+        return p_next, R_next
+
+    def peek_pose(self, p: np.ndarray, R: np.ndarray, dt: float):
+        """:meth:`step_pose` without moving the path (a command must be pending): (p, R, s_p, s_R) of
+        the next cycle, the commanded (p, R) on arrival; :meth:`commit_pose` (s_p, s_R) moves it."""
         st = self.pose_path(p, R)
         p0, dp, length, R0, w, angle = self._pose_path
-        s_p = st[20] = self._advance(float(st[20]), dt, self.target_time_constant, self.target_velocity_limit,
-                                     length)
-        s_R = st[21] = self._advance(float(st[21]), dt, self.target_time_constant,
-                                     self.target_angular_velocity_limit, angle)
+        s_p = self._advance(float(st[20]), dt, self.target_time_constant, self.target_velocity_limit, length)
+        s_R = self._advance(float(st[21]), dt, self.target_time_constant, self.target_angular_velocity_limit,
+                            angle)
         if s_p == 1.0 and s_R == 1.0:                # arrived: exactly the command from now on
-            return self.arrive_pose()
-        return p0 + s_p * dp, R0 @ pin.exp3(s_R * w)
+            return self.p_c, self.R_c, s_p, s_R
+        return p0 + s_p * dp, R0 @ pin.exp3(s_R * w), s_p, s_R
+
+    def commit_pose(self, s_p: float, s_R: float) -> None:
+        """Move the target path to the parameters :meth:`peek_pose` returned (ends it on arrival)."""
+        if s_p == 1.0 and s_R == 1.0:
+            self.arrive_pose()
+        else:
+            self.pose_state[20], self.pose_state[21] = s_p, s_R
 
     def stiffness_path(self, K: np.ndarray) -> np.ndarray:
         """The running stiffness path (started at the applied K if none runs; a command must be pending);

@@ -32,7 +32,7 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InputError
+from ..errors import InputError, UnreachableError
 from .laws import NULL_MODE_OMEGA2
 
 try:
@@ -162,11 +162,22 @@ class CompiledCycle:
         code = LAW_CODES[law.name]
         f, ns, jl = s.command_filter, s.null_space, s.joint_limits
         pose_pending, stiffness_pending = f.p_c is not None, f.K_c is not None
-        q_d = None
+        q_d = p_d = R_d = None
         if code == 2:
-            if s._ik_version != s._target_version or s._q_d is None or pose_pending:
+            if pose_pending:                    # law (2) in a target transition: this cycle's target and its IK
+                seed = s.ik_seed()              # (as servo._prepare_cycle; the kernel then has no target path)
+                p_d, R_d, s_p, s_R = f.peek_pose(s.p_d, s.R_d, f.time_step(t))
+                try:
+                    q_d = s.target_ik(p_d, R_d, q, seed)
+                except UnreachableError:
+                    return None
+                pose_pending = False
+            elif s._ik_version != s._target_version or s._q_d is None:
                 return None
-            q_d = s._q_d
+            else:
+                q_d = s._q_d
+        if p_d is None:
+            p_d, R_d = s.p_d, s.R_d
         model, data = self._model, self._data
         if law.needs_inertia or law.needs_nle:
             pin.computeAllTerms(model, data, q, qdot)
@@ -204,7 +215,7 @@ class CompiledCycle:
         g, lim, kin = s.gains, s.limits, s.kin
         target = s.elbow_target
         r = self._k.cycle(code, q, qdot, t, g.Kp, g.kv, g.operational_damping, g.cartesian_damping, lim.torque,
-                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, s.p_d, s.R_d,
+                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, p_d, R_d,
                           s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
                           g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
                           0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features)
@@ -212,6 +223,12 @@ class CompiledCycle:
             return None
         clamped, sat, rate, jl_mask, flags = r
         f.last_cycle_time = t                   # (CommandFilter.elapsed: the cycle ran)
+        if p_d is not s.p_d:                    # law (2)'s target step (above): commit it with its q_d
+            f.commit_pose(s_p, s_R)
+            s.p_d, s.R_d = p_d, R_d
+            s._target_version += 1
+            s._ik_version, s._q_d = s._target_version, q_d
+            s._ik_seed = None if seed is None else (s._target_version, seed)
         st = s.status
         if features is not None:
             if pose_pending:                    # the applied target moved (or arrived)

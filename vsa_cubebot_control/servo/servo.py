@@ -227,7 +227,9 @@ class CartesianStiffnessServo:
         self._target_version = 0
         self._ik_version = -1
         self._q_d: Optional[np.ndarray] = None
+        self._ik_seed: Optional[tuple] = None          # (target version, q_d of the target it moved on from)
         self._ik_kin: Optional[Kinematics] = None       # law (2)'s IK scratch (made once per robot model)
+        self._ik_at: Optional[np.ndarray] = None         # the q_d whose kinematics _ik_kin holds (never edited)
         # activation (lifecycle): held = gravity + joint damping; the ramp scales the stiffness terms
         self.active = True
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', _DEFAULT('activation_ramp_s'))
@@ -709,8 +711,10 @@ class CartesianStiffnessServo:
         f = self.command_filter
         dt = f.elapsed(t)
         if f.p_c is not None:                          # smooth commands (command_filter.py)
+            seed = self.ik_seed()
             self.p_d, self.R_d = f.step_pose(self.p_d, self.R_d, dt)
             self._target_version += 1
+            self._ik_seed = None if seed is None else (self._target_version, seed)
         if f.K_c is not None:
             self._apply_stiffness(f.step_stiffness(self.gains.Kp, dt), lazy=True)
         if self._damping_stale and law.name == 'operational_space':   # (8) uses 2 zeta sqrt(Kp)
@@ -746,13 +750,43 @@ class CartesianStiffnessServo:
             if self._ik_version != self._target_version:
                 self._ik_version = self._target_version      # one attempt per target, not per cycle
                 self._q_d = None
-                if self._ik_kin is None or self._ik_kin.robot is not self.robot:
-                    self._ik_kin = self.robot.kinematics()   # (~130 us to make: not once per target)
-                self._q_d = solve_ik(self._ik_kin, self.p_d, self.R_d, q)
+                seed = self._ik_seed
+                self._q_d = self.target_ik(self.p_d, self.R_d, q,
+                                           seed[1] if seed is not None and seed[0] == self._target_version else None)
             if self._q_d is None:
                 raise UnreachableError('no inverse-kinematics solution for the target (law 2)')
             cycle.q_d = self._q_d if scale == 1.0 else q + scale * (self._q_d - q)
         return law, kin, gains, e, cycle
+
+    def ik_seed(self) -> Optional[np.ndarray]:
+        """Law (2)'s q_d of the applied target if it is solved (None otherwise): the IK start of the
+        target the command filter moves on to."""
+        return self._q_d if self._ik_version == self._target_version else None
+
+    def target_ik(self, p_d: np.ndarray, R_d: np.ndarray, q: np.ndarray,
+                  seed: Optional[np.ndarray] = None) -> np.ndarray:
+        """Law (2)'s q_d (rad) for the target (p_d, R_d): the IK from ``seed`` (the previous target's
+        q_d while the command filter moves the target, :meth:`ik_seed`), else (or if that does not
+        converge) from the joint state q.
+
+        Along a filtered transition each cycle's target is a small step from the last one, so the IK
+        from the last q_d converges in one or two iterations, and q_d moves continuously along the
+        target path: on a 7-DOF arm the minimum-norm steps keep the self-motion where the last q_d
+        had it, instead of pulling it toward the current q each cycle (from q, q_d's self-motion
+        follows the arm's, which lags and oscillates about q_d). A new unfiltered target starts from
+        q, as before. Raises UnreachableError if neither start converges."""
+        if self._ik_kin is None or self._ik_kin.robot is not self.robot:
+            self._ik_kin = self.robot.kinematics()     # (~130 us to make: not once per target)
+            self._ik_at = None
+        at, self._ik_at = self._ik_at, None
+        if seed is not None:
+            try:                                       # (the scratch holds seed's kinematics if it is the last result)
+                self._ik_at = solve_ik(self._ik_kin, p_d, R_d, seed, kin_at_q0=seed is at)
+                return self._ik_at
+            except UnreachableError:
+                pass
+        self._ik_at = solve_ik(self._ik_kin, p_d, R_d, q)
+        return self._ik_at
 
     def _servo(self, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
         law, kin, gains, e, cycle = self._prepare_cycle(q, qdot, t)
