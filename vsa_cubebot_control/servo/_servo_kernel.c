@@ -402,6 +402,98 @@ static void operational_damping(const double *K, double zeta, double *Kop)
         }
 }
 
+/* Tool pose (p, R) and world Jacobian J (6 x n, row-major, [v; w]) from Pinocchio's data.J (DJ) and
+ * the tip's parent joint placement (RP, TP) after computeJointJacobians: Kinematics.update. With
+ * offsets (!plain), the 4x4 pre (reference <- root) and tool (flange -> tool) transforms. */
+static void tool_kinematics(const Arg *DJ, const Arg *RP, const Arg *TP, int par, const double *tip_R,
+                            const double *tip_t, int n, int plain, const double *pre, const double *tool,
+                            double *J, double *p, double *R)
+{
+    double Rpar[9], tpar[3], Rtip[9], ptip[3];
+    load2(RP, Rpar, 3, 3);
+    for (int k = 0; k < 3; k++)
+        tpar[k] = at1(TP, k);
+    for (int i = 0; i < 3; i++) {
+        double s = tpar[i];
+        for (int k = 0; k < 3; k++)
+            s += Rpar[i * 3 + k] * tip_t[k];
+        ptip[i] = s;
+        for (int j = 0; j < 3; j++) {
+            double r = 0.0;
+            for (int k = 0; k < 3; k++)
+                r += Rpar[i * 3 + k] * tip_R[k * 3 + j];
+            Rtip[i * 3 + j] = r;
+        }
+    }
+    for (int c = 0; c < n; c++) {
+        if (c < par) {
+            double lin[3], ang[3], pxw[3];
+            for (int k = 0; k < 3; k++) {
+                lin[k] = at2(DJ, k, c);
+                ang[k] = at2(DJ, 3 + k, c);
+            }
+            cross(ptip, ang, pxw);
+            for (int k = 0; k < 3; k++) {
+                J[k * n + c] = lin[k] - pxw[k];
+                J[(3 + k) * n + c] = ang[k];
+            }
+        } else {
+            for (int k = 0; k < 6; k++)
+                J[k * n + c] = 0.0;
+        }
+    }
+    if (plain) {
+        memcpy(p, ptip, 3 * sizeof(double));
+        memcpy(R, Rtip, 9 * sizeof(double));
+    } else {
+        double r[3], RT[9];
+        for (int i = 0; i < 3; i++) {
+            r[i] = 0.0;
+            for (int k = 0; k < 3; k++)
+                r[i] += Rtip[i * 3 + k] * tool[k * 4 + 3];
+        }
+        double Jl[6 * NMAX];
+        for (int c = 0; c < n; c++) {     /* v + w x r = v - r x w */
+            double ang[3] = {J[3 * n + c], J[4 * n + c], J[5 * n + c]}, rxw[3];
+            cross(r, ang, rxw);
+            for (int k = 0; k < 3; k++) {
+                Jl[k * n + c] = J[k * n + c] - rxw[k];
+                Jl[(3 + k) * n + c] = ang[k];
+            }
+        }
+        for (int c = 0; c < n; c++)
+            for (int i = 0; i < 3; i++) {
+                double sl = 0.0, sa = 0.0;
+                for (int k = 0; k < 3; k++) {
+                    sl += pre[i * 4 + k] * Jl[k * n + c];
+                    sa += pre[i * 4 + k] * Jl[(3 + k) * n + c];
+                }
+                J[i * n + c] = sl;
+                J[(3 + i) * n + c] = sa;
+            }
+        for (int i = 0; i < 3; i++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++)
+                s += pre[i * 4 + k] * (ptip[k] + r[k]);
+            p[i] = s + pre[i * 4 + 3];
+            for (int j = 0; j < 3; j++) {
+                double u = 0.0;
+                for (int k = 0; k < 3; k++)
+                    u += Rtip[i * 3 + k] * tool[k * 4 + j];
+                RT[i * 3 + j] = u;
+            }
+        }
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++) {
+                double u = 0.0;
+                for (int k = 0; k < 3; k++)
+                    u += pre[i * 4 + k] * RT[k * 3 + j];
+                R[i * 3 + j] = u;
+            }
+    }
+
+}
+
 /* ------------------------------------------------------------------ the kernel object */
 enum { P_DATA_J, P_R_PAR, P_T_PAR, P_G, P_M, P_NLE, P_S, P_E, P_W, P_TAU, P_WRENCH, P_P, P_R, P_LAST_Q,
        P_LAST_RAW, P_RAW, P_ELBOW, NPERS };
@@ -749,92 +841,13 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
 
     /* --- tool pose and Jacobian (kinematics: Kinematics.update) */
     const Arg *P = self->p;
-    double Rpar[9], tpar[3], Rtip[9], ptip[3];
-    load2(&P[P_R_PAR], Rpar, 3, 3);
-    for (int k = 0; k < 3; k++)
-        tpar[k] = at1(&P[P_T_PAR], k);
-    for (int i = 0; i < 3; i++) {
-        double s = tpar[i];
-        for (int k = 0; k < 3; k++)
-            s += Rpar[i * 3 + k] * self->tip_t[k];
-        ptip[i] = s;
-        for (int j = 0; j < 3; j++) {
-            double r = 0.0;
-            for (int k = 0; k < 3; k++)
-                r += Rpar[i * 3 + k] * self->tip_R[k * 3 + j];
-            Rtip[i * 3 + j] = r;
-        }
-    }
-    double J[6 * NMAX];           /* world Jacobian of the tool point, [v; w] */
-    for (int c = 0; c < n; c++) {
-        if (c < self->par) {
-            double lin[3], ang[3], pxw[3];
-            for (int k = 0; k < 3; k++) {
-                lin[k] = at2(&P[P_DATA_J], k, c);
-                ang[k] = at2(&P[P_DATA_J], 3 + k, c);
-            }
-            cross(ptip, ang, pxw);
-            for (int k = 0; k < 3; k++) {
-                J[k * n + c] = lin[k] - pxw[k];
-                J[(3 + k) * n + c] = ang[k];
-            }
-        } else {
-            for (int k = 0; k < 6; k++)
-                J[k * n + c] = 0.0;
-        }
-    }
-    double p[3], R[9];
-    if (plain) {
-        memcpy(p, ptip, sizeof p);
-        memcpy(R, Rtip, sizeof R);
-    } else {
-        double pre[16], tool[16], r[3], RT[9];
+    double J[6 * NMAX], p[3], R[9], pre[16], tool[16];   /* world Jacobian of the tool point, [v; w] */
+    if (!plain) {
         load2(&A[A_PRE], pre, 4, 4);
         load2(&A[A_TOOL], tool, 4, 4);
-        for (int i = 0; i < 3; i++) {
-            r[i] = 0.0;
-            for (int k = 0; k < 3; k++)
-                r[i] += Rtip[i * 3 + k] * tool[k * 4 + 3];
-        }
-        double Jl[6 * NMAX];
-        for (int c = 0; c < n; c++) {     /* v + w x r = v - r x w */
-            double ang[3] = {J[3 * n + c], J[4 * n + c], J[5 * n + c]}, rxw[3];
-            cross(r, ang, rxw);
-            for (int k = 0; k < 3; k++) {
-                Jl[k * n + c] = J[k * n + c] - rxw[k];
-                Jl[(3 + k) * n + c] = ang[k];
-            }
-        }
-        for (int c = 0; c < n; c++)
-            for (int i = 0; i < 3; i++) {
-                double sl = 0.0, sa = 0.0;
-                for (int k = 0; k < 3; k++) {
-                    sl += pre[i * 4 + k] * Jl[k * n + c];
-                    sa += pre[i * 4 + k] * Jl[(3 + k) * n + c];
-                }
-                J[i * n + c] = sl;
-                J[(3 + i) * n + c] = sa;
-            }
-        for (int i = 0; i < 3; i++) {
-            double s = 0.0;
-            for (int k = 0; k < 3; k++)
-                s += pre[i * 4 + k] * (ptip[k] + r[k]);
-            p[i] = s + pre[i * 4 + 3];
-            for (int j = 0; j < 3; j++) {
-                double u = 0.0;
-                for (int k = 0; k < 3; k++)
-                    u += Rtip[i * 3 + k] * tool[k * 4 + j];
-                RT[i * 3 + j] = u;
-            }
-        }
-        for (int i = 0; i < 3; i++)
-            for (int j = 0; j < 3; j++) {
-                double u = 0.0;
-                for (int k = 0; k < 3; k++)
-                    u += pre[i * 4 + k] * RT[k * 3 + j];
-                R[i * 3 + j] = u;
-            }
     }
+    tool_kinematics(&P[P_DATA_J], &P[P_R_PAR], &P[P_T_PAR], self->par, self->tip_R, self->tip_t, n, (int)plain,
+                    pre, tool, J, p, R);
 
     /* --- pose error x_d - x (pose_error.py), clamp (Limits.clamp_error), Jacobian in the error frame */
     double e[6], Rerr[9];
@@ -1211,67 +1224,97 @@ static PyTypeObject KernelType = {
 };
 
 /* ------------------------------------------------------------------ inverse kinematics (ik.py) */
-/* ik_step(J, p, R, p_d, R_d, q, tol, damping, max_step) -> residual^2 or None.
- * One damped-least-squares iteration of ik.solve_ik (world-frame error, no elbow row), on the
- * tool pose (p, R) and its world-aligned Jacobian J (6 x n) at q: e = [p_d - p; log3(R_d R^T)];
- * if e.e >= tol^2, q += J^T (J J^T + damping I)^-1 e (in place), scaled to a norm of at most
- * max_step. Returns e.e; None (q untouched) near a rotation error of pi or for a matrix that is
- * not positive definite: the caller does that iteration with numpy. */
-static PyObject *ik_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
+/* ik_solve(jacobians, jacobians_args, data_J, R_par, t_par, tip_R, tip_t, par, plain, pre, tool, p_d, R_d, q,
+ *          tol, damping, max_step, max_iter, updated) -> (status, iterations, residual^2)
+ * ik.solve_ik's damped-least-squares loop (world-frame error, no elbow row) on q in place: each
+ * iteration calls jacobians(*jacobians_args) (pinocchio.computeJointJacobians(model, data, q), the
+ * first one skipped if ``updated``: data holds q's kinematics already), reads the tool pose and
+ * Jacobian from data (tool_kinematics), e = [p_d - p; log3(R_d R^T)], stops if e.e < tol^2, else
+ * q += J^T (J J^T + damping I)^-1 e scaled to a norm of at most max_step. status 0: converged;
+ * 1: a rotation error near pi or a matrix that is not positive definite at the current q (the
+ * caller goes on with numpy from there); 2: max_iter iterations without converging. */
+static PyObject *ik_solve(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)mod;
-    if (nargs != 9) {
-        PyErr_SetString(PyExc_TypeError, "ik_step(J, p, R, p_d, R_d, q, tol, damping, max_step)");
+    if (nargs != 19) {
+        PyErr_SetString(PyExc_TypeError, "ik_solve(jacobians, jacobians_args, data_J, R_par, t_par, tip_R, tip_t, "
+                        "par, plain, pre, tool, p_d, R_d, q, tol, damping, max_step, max_iter, updated)");
         return NULL;
     }
-    Arg A[6] = {{0}};
+    enum { I_DJ, I_RP, I_TP, I_TR, I_TT, I_PRE, I_TOOL, I_PD, I_RD, I_Q, NI };
+    Arg A[NI] = {{0}};
     PyObject *res = NULL;
     int err = 0;
-    double tol = get_double(args[6], &err), lam = get_double(args[7], &err), max_step = get_double(args[8], &err);
-    if (err)
+    long par = PyLong_AsLong(args[7]), plain = PyLong_AsLong(args[8]), max_iter = PyLong_AsLong(args[17]);
+    int updated = PyObject_IsTrue(args[18]);
+    double tol = get_double(args[14], &err), lam = get_double(args[15], &err), max_step = get_double(args[16], &err);
+    if (err || PyErr_Occurred() || updated < 0)
         return NULL;
-    if (PyObject_GetBuffer(args[5], &A[5].view, PyBUF_STRIDES | PyBUF_FORMAT | PyBUF_WRITABLE) < 0)
+    if (PyObject_GetBuffer(args[13], &A[I_Q].view, PyBUF_STRIDES) < 0)
         return NULL;
-    Py_ssize_t n = A[5].view.ndim == 1 ? A[5].view.shape[0] : -1;
-    PyBuffer_Release(&A[5].view);
-    if (n < 1 || n > NMAX) {
-        PyErr_SetString(PyExc_ValueError, "q: expected a float64 array of 1 to 7 joint positions");
+    Py_ssize_t n = A[I_Q].view.ndim == 1 ? A[I_Q].view.shape[0] : -1;
+    PyBuffer_Release(&A[I_Q].view);
+    if (n < 1 || n > NMAX || par < 0 || par > n) {
+        PyErr_SetString(PyExc_ValueError, "ik_solve: q must hold 1 to 7 joint positions, par at most their number");
         return NULL;
     }
-    if (arg_get(&A[0], args[0], 0, "J", 2, 6, n) < 0 || arg_get(&A[1], args[1], 0, "p", 1, 3, 0) < 0
-        || arg_get(&A[2], args[2], 0, "R", 2, 3, 3) < 0 || arg_get(&A[3], args[3], 0, "p_d", 1, 3, 0) < 0
-        || arg_get(&A[4], args[4], 0, "R_d", 2, 3, 3) < 0 || arg_get(&A[5], args[5], 1, "q", 1, n, 0) < 0)
+    if (arg_get(&A[I_DJ], args[2], 0, "data_J", 2, 6, n) < 0 || arg_get(&A[I_RP], args[3], 0, "R_par", 2, 3, 3) < 0
+        || arg_get(&A[I_TP], args[4], 0, "t_par", 1, 3, 0) < 0 || arg_get(&A[I_TR], args[5], 0, "tip_R", 2, 3, 3) < 0
+        || arg_get(&A[I_TT], args[6], 0, "tip_t", 1, 3, 0) < 0 || arg_get(&A[I_PD], args[11], 0, "p_d", 1, 3, 0) < 0
+        || arg_get(&A[I_RD], args[12], 0, "R_d", 2, 3, 3) < 0 || arg_get(&A[I_Q], args[13], 1, "q", 1, n, 0) < 0
+        || (!plain && (arg_get(&A[I_PRE], args[9], 0, "pre", 2, 4, 4) < 0
+                       || arg_get(&A[I_TOOL], args[10], 0, "tool", 2, 4, 4) < 0)))
         goto done;
-    double J[6 * NMAX], R[9], Rd[9], E[9], e[6];
-    load2(&A[0], J, 6, (int)n);
-    load2(&A[2], R, 3, 3);
-    load2(&A[4], Rd, 3, 3);
-    for (int i = 0; i < 3; i++) {
-        e[i] = at1(&A[3], i) - at1(&A[1], i);
-        for (int j = 0; j < 3; j++)          /* R_d R^T */
-            E[i * 3 + j] = Rd[i * 3] * R[j * 3] + Rd[i * 3 + 1] * R[j * 3 + 1] + Rd[i * 3 + 2] * R[j * 3 + 2];
+    double tip_R[9], tip_t[3], pre[16], tool[16], Rd[9], pd[3];
+    load2(&A[I_TR], tip_R, 3, 3);
+    load2(&A[I_RD], Rd, 3, 3);
+    for (int k = 0; k < 3; k++) {
+        tip_t[k] = at1(&A[I_TT], k);
+        pd[k] = at1(&A[I_PD], k);
     }
-    if (log3(E, e + 3) < 0) {
-        res = Py_None;
-        Py_INCREF(res);
-        goto done;
+    if (!plain) {
+        load2(&A[I_PRE], pre, 4, 4);
+        load2(&A[I_TOOL], tool, 4, 4);
     }
-    double r2 = 0.0;
-    for (int i = 0; i < 6; i++)
-        r2 += e[i] * e[i];
-    if (r2 >= tol * tol) {
+    const double tol2 = tol * tol;
+    double r2 = INFINITY;
+    long it = 0, status = 2;
+    for (; it < max_iter; it++) {
+        if (it || !updated) {
+            PyObject *r = PyObject_Call(args[0], args[1], NULL);
+            if (r == NULL)
+                goto done;
+            Py_DECREF(r);
+        }
+        double J[6 * NMAX], p[3], R[9], E[9], e[6];
+        tool_kinematics(&A[I_DJ], &A[I_RP], &A[I_TP], (int)par, tip_R, tip_t, (int)n, (int)plain, pre, tool, J, p, R);
+        for (int i = 0; i < 3; i++) {
+            e[i] = pd[i] - p[i];
+            for (int j = 0; j < 3; j++)      /* R_d R^T */
+                E[i * 3 + j] = Rd[i * 3] * R[j * 3] + Rd[i * 3 + 1] * R[j * 3 + 1] + Rd[i * 3 + 2] * R[j * 3 + 2];
+        }
+        if (log3(E, e + 3) < 0) {
+            status = 1;
+            break;
+        }
+        r2 = 0.0;
+        for (int i = 0; i < 6; i++)
+            r2 += e[i] * e[i];
+        if (r2 < tol2) {
+            status = 0;
+            break;
+        }
         double G[36], L[36], step[NMAX], norm = 0.0;
         for (int i = 0; i < 6; i++)
             for (int j = 0; j < 6; j++) {
-                double s = i == j ? lam : 0.0;
+                double sum = i == j ? lam : 0.0;
                 for (int k = 0; k < n; k++)
-                    s += J[i * n + k] * J[j * n + k];
-                G[i * 6 + j] = s;
+                    sum += J[i * n + k] * J[j * n + k];
+                G[i * 6 + j] = sum;
             }
         if (cholesky(G, L, 6) < 0) {
-            res = Py_None;
-            Py_INCREF(res);
-            goto done;
+            status = 1;
+            break;
         }
         chol_solve(L, e, 6);
         mat_t_vec(J, e, step, 6, (int)n);
@@ -1280,17 +1323,17 @@ static PyObject *ik_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
         norm = sqrt(norm);
         double scale = norm > max_step ? max_step / norm : 1.0;
         for (int k = 0; k < n; k++)
-            *ptr1(&A[5], k) += scale * step[k];
+            *ptr1(&A[I_Q], k) += scale * step[k];
     }
-    res = PyFloat_FromDouble(r2);
+    res = Py_BuildValue("lld", status, it, r2);
 done:
-    for (int i = 0; i < 6; i++)
+    for (int i = 0; i < NI; i++)
         arg_release(&A[i]);
     return res;
 }
 
 static PyMethodDef module_methods[] = {
-    {"ik_step", (PyCFunction)(void (*)(void))ik_step, METH_FASTCALL, "one damped-least-squares IK iteration (servo/ik.py)"},
+    {"ik_solve", (PyCFunction)(void (*)(void))ik_solve, METH_FASTCALL, "the damped-least-squares IK loop (servo/ik.py)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_servo_kernel",

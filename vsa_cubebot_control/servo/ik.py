@@ -2,24 +2,22 @@
 
 Used by law (2) for q_d (each cycle of a filtered target transition: on the 1 kHz path then, from
 the last q_d, see ``CartesianStiffnessServo.target_ik``) and by the experiments to place the arm.
-Without the elbow row, each iteration's pose error and damped-least-squares step run in the C
-extension (``_servo_kernel.ik_step``, the same arithmetic) where it is built.
+Without the elbow row the iterations run in the C extension where it is built
+(``_servo_kernel.ik_solve`` via ``kernel.ik_loop``: Pinocchio's computeJointJacobians per
+iteration, then the tool pose, pose error and damped-least-squares step below, in C).
 """
 
 import math
 from typing import Optional
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import UnreachableError
+from .kernel import ik_loop
 from .pose_error import pose_error
 from .robot_model import Kinematics
 from .self_motion import ElbowAngle, wrap_angle
-
-try:
-    from ._servo_kernel import ik_step as _ik_step
-except ImportError:                 # not built: numpy does each iteration
-    _ik_step = None
 
 MAX_STEP = 0.3                      # rad: the largest joint step of one iteration
 
@@ -40,18 +38,21 @@ def solve_ik(kin: Kinematics, p_d: np.ndarray, R_d: np.ndarray, q0: np.ndarray, 
     use_elbow = elbow is not None and kin.robot.nv == 7
     if use_elbow and elbow_angle is None:
         elbow_angle = ElbowAngle(kin)
-    step_c = None if use_elbow else _ik_step
     tol2 = tol * tol
     r2 = math.inf
+    loop = None if use_elbow else ik_loop(kin)
+    if loop is not None:            # the same iterations in C (_servo_kernel.ik_solve)
+        solve, (DJ, R_par, t_par, tip_R, tip_t, par) = loop
+        status, done, r2 = solve(pin.computeJointJacobians, (kin.robot.model, kin.data, q), DJ, R_par, t_par,
+                                 tip_R, tip_t, par, kin._plain, kin._pre, kin.robot.tool, p_d, R_d, q, tol, damping,
+                                 MAX_STEP, max_iter, kin_at_q0)
+        if status == 0:
+            return q
+        max_iter -= done            # status 1: numpy goes on from this q (a rotation error near pi)
+        kin_at_q0 = False
     for i in range(max_iter):
         if i or not kin_at_q0:
             kin.update(q, gravity=False)
-        if step_c is not None:
-            r2 = step_c(kin.J, kin.p, kin.R, p_d, R_d, q, tol, damping, MAX_STEP)
-            if r2 is not None:      # (None: a rotation error near pi, numpy below)
-                if r2 < tol2:
-                    return q
-                continue
         pose_error(kin.p, kin.R, p_d, R_d, 'world', out=e)
         J, err = kin.J, e
         if use_elbow:

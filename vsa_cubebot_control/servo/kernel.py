@@ -291,6 +291,26 @@ class CompiledCycle:
     limit = _limit
 
 
+def ik_loop(kin):
+    """The C loop of ``ik.solve_ik`` for the scratch ``kin`` (``_servo_kernel.ik_solve`` and the live
+    views of kin's data it reads, made once per scratch), or None: extension not built (or
+    ``VSA_CUBEBOT_KERNEL=python``), or a model the kernel does not cover (see :meth:`CompiledCycle.applicable`)."""
+    views = getattr(kin, '_ik_views', None)
+    if views is None:
+        robot, data = kin.robot, kin.data
+        model = robot.model
+        if not wanted('auto') or not _is_chain(model) or robot.nv > 7:
+            views = False
+        else:
+            frame = model.frames[robot.tip_frame_id]
+            par = _parent_joint(frame)
+            placement = frame.placement
+            views = (data.J, data.oMi[par].rotation, data.oMi[par].translation, np.array(placement.rotation),
+                     np.array(placement.translation), par)
+        kin._ik_views = views
+    return (_servo_kernel.ik_solve, views) if views else None
+
+
 def compiled_cycle(servo, kernel: str, friction_terms) -> Optional[CompiledCycle]:
     """The servo's :class:`CompiledCycle` if ``kernel`` selects it and it covers the servo, else None."""
     if not wanted(kernel) or not CompiledCycle.applicable(servo, friction_terms):
