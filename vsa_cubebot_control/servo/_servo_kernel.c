@@ -507,6 +507,38 @@ enum { FK_K0 = 0, FK_D = 36, FK_RATIO = 72, FK_REL = 73, FK_S = 74, FK_SIZE = 75
 /* bits of the cycle's feature flags */
 enum { F_POSE_ARRIVED = 1, F_STIFFNESS_ARRIVED = 2, F_NULL_SPACE_DROPPED = 4 };
 
+/* CommandFilter.peek_pose: the target path (state F, command PC, RC) one cycle of dt further:
+ * (pd, Rd) and the path parameters (sp, sR); 1 if it arrives (then the command itself). */
+static int pose_step(const Arg *F, double dt, double tau, double vlim, double wlim, const Arg *PC, const Arg *RC,
+                     double *pd, double *Rd, double *sp_out, double *sR_out)
+{
+    double len = at1(F, FP_LEN), angle = at1(F, FP_ANGLE);
+    double sp = advance(at1(F, FP_SP), dt, tau, vlim, len);
+    double sR = advance(at1(F, FP_SR), dt, tau, wlim, angle);
+    *sp_out = sp;
+    *sR_out = sR;
+    if (sp == 1.0 && sR == 1.0) {
+        for (int k = 0; k < 3; k++)
+            pd[k] = at1(PC, k);
+        load2(RC, Rd, 3, 3);
+        return 1;
+    }
+    double wv[3], E[9];
+    for (int k = 0; k < 3; k++) {
+        pd[k] = at1(F, FP_P0 + k) + sp * at1(F, FP_DP + k);
+        wv[k] = sR * at1(F, FP_W + k);
+    }
+    exp3(wv, E);
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            double s = 0.0;
+            for (int k = 0; k < 3; k++)
+                s += at1(F, FP_R0 + i * 3 + k) * E[k * 3 + j];
+            Rd[i * 3 + j] = s;
+        }
+    return 0;
+}
+
 typedef struct {
     PyObject_HEAD
     int n;
@@ -787,30 +819,8 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     long fflags = 0;
     double pd[3], Rd[9], sp = 0.0, sR = 0.0;
     if (pose_f) {                 /* CommandFilter.step_pose */
-        const Arg *F = &A[A_FP];
-        double len = at1(F, FP_LEN), angle = at1(F, FP_ANGLE);
-        sp = advance(at1(F, FP_SP), fdt, tau_t, vlim, len);
-        sR = advance(at1(F, FP_SR), fdt, tau_t, wlim, angle);
-        if (sp == 1.0 && sR == 1.0) {
+        if (pose_step(&A[A_FP], fdt, tau_t, vlim, wlim, &A[A_PC], &A[A_RC], pd, Rd, &sp, &sR))
             fflags |= F_POSE_ARRIVED;
-            for (int k = 0; k < 3; k++)
-                pd[k] = at1(&A[A_PC], k);
-            load2(&A[A_RC], Rd, 3, 3);
-        } else {
-            double wv[3], E[9];
-            for (int k = 0; k < 3; k++) {
-                pd[k] = at1(F, FP_P0 + k) + sp * at1(F, FP_DP + k);
-                wv[k] = sR * at1(F, FP_W + k);
-            }
-            exp3(wv, E);
-            for (int i = 0; i < 3; i++)
-                for (int j = 0; j < 3; j++) {
-                    double s = 0.0;
-                    for (int k = 0; k < 3; k++)
-                        s += at1(F, FP_R0 + i * 3 + k) * E[k * 3 + j];
-                    Rd[i * 3 + j] = s;
-                }
-        }
     } else {
         for (int k = 0; k < 3; k++)
             pd[k] = at1(&A[A_PD], k);
@@ -1332,7 +1342,43 @@ done:
     return res;
 }
 
+/* pose_step(pose_state, dt, tau, velocity_limit, angular_velocity_limit, p_c, R_c, p_out, R_out)
+ *   -> (s_p, s_R): CommandFilter.peek_pose in C (the cycle's own target step, for law (2)'s IK). */
+static PyObject *py_pose_step(PyObject *mod, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)mod;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "pose_step(pose_state, dt, tau, velocity_limit, angular_velocity_limit, "
+                        "p_c, R_c, p_out, R_out)");
+        return NULL;
+    }
+    Arg A[5] = {{0}};
+    PyObject *res = NULL;
+    int err = 0;
+    double dt = get_double(args[1], &err), tau = get_double(args[2], &err), vlim = get_double(args[3], &err),
+           wlim = get_double(args[4], &err);
+    if (err)
+        return NULL;
+    if (arg_get(&A[0], args[0], 0, "pose_state", 1, FP_SIZE, 0) < 0 || arg_get(&A[1], args[5], 0, "p_c", 1, 3, 0) < 0
+        || arg_get(&A[2], args[6], 0, "R_c", 2, 3, 3) < 0 || arg_get(&A[3], args[7], 1, "p_out", 1, 3, 0) < 0
+        || arg_get(&A[4], args[8], 1, "R_out", 2, 3, 3) < 0)
+        goto done;
+    double pd[3], Rd[9], sp, sR;
+    pose_step(&A[0], dt, tau, vlim, wlim, &A[1], &A[2], pd, Rd, &sp, &sR);
+    for (int i = 0; i < 3; i++) {
+        *ptr1(&A[3], i) = pd[i];
+        for (int j = 0; j < 3; j++)
+            *ptr2(&A[4], i, j) = Rd[i * 3 + j];
+    }
+    res = Py_BuildValue("dd", sp, sR);
+done:
+    for (int i = 0; i < 5; i++)
+        arg_release(&A[i]);
+    return res;
+}
+
 static PyMethodDef module_methods[] = {
+    {"pose_step", (PyCFunction)(void (*)(void))py_pose_step, METH_FASTCALL, "CommandFilter.peek_pose (servo/kernel.py)"},
     {"ik_solve", (PyCFunction)(void (*)(void))ik_solve, METH_FASTCALL, "the damped-least-squares IK loop (servo/ik.py)"},
     {NULL, NULL, 0, NULL}};
 

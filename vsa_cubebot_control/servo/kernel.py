@@ -113,6 +113,7 @@ class CompiledCycle:
         self._tau, self._raw = np.zeros(n), np.zeros(n)
         self._last_q, self._last_raw = np.zeros(n), np.zeros(n)
         self._p, self._R = np.zeros(3), np.eye(3)
+        self._pd, self._Rd = np.empty(3), np.empty((3, 3))   # law (2)'s next filtered target (kernel.pose_step)
         self._elbow_out = np.zeros(3)
         self._B = np.zeros((n, n))
         zero3 = np.zeros(3)
@@ -166,7 +167,14 @@ class CompiledCycle:
         if code == 2:
             if pose_pending:                    # law (2) in a target transition: this cycle's target and its IK
                 seed = s.ik_seed()              # (as servo._prepare_cycle; the kernel then has no target path)
-                p_d, R_d, s_p, s_R = f.peek_pose(s.p_d, s.R_d, f.time_step(t))
+                p_d, R_d = self._pd, self._Rd   # CommandFilter.peek_pose in C
+                s_p, s_R = _servo_kernel.pose_step(f.pose_path(s.p_d, s.R_d), f.time_step(t), f.target_time_constant,
+                                                   f.target_velocity_limit, f.target_angular_velocity_limit,
+                                                   f.p_c, f.R_c, p_d, R_d)
+                if s_p == 1.0 and s_R == 1.0:   # arrived: the command itself
+                    p_d, R_d = f.p_c, f.R_c
+                else:                           # (new arrays: the applied target is never edited in place)
+                    self._pd, self._Rd = np.empty(3), np.empty((3, 3))
                 try:
                     q_d = s.target_ik(p_d, R_d, q, seed)
                 except UnreachableError:
