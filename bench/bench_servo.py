@@ -16,7 +16,9 @@ three, with the URDF effort cap on in every feature row. They run in the compile
 plain rows. The null-space term needs M: its bare kernels add ``crba`` (M, what the compiled cycle
 calls) for laws that do not already call ``computeAllTerms``; the Cholesky solves on M and J M^-1 J^T
 are the servo's own work (inside the measured cycle, not in the bare reference). Law (2) with a target
-in transition solves the IK of a new target every cycle (Python path). ``--no-features`` skips them.
+in transition solves the IK of a new target every cycle, in the compiled cycle too: from the last
+q_d (one or two iterations), the loop in C with one Pinocchio computeJointJacobians per iteration
+(inside the measured cycle, not in bare). ``--no-features`` skips them.
 """
 
 import argparse
@@ -173,8 +175,8 @@ def main(argv=None) -> int:
           'or computeAllTerms for laws with M; the solves on M and J M^-1 J^T are in the cycle, not in bare); '
           '+jl: joint-limit avoidance, one joint inside the margin; +all: the three together; the URDF effort cap '
           'on in every + row')
-    print('python*: the compiled servo ran most cycles on the Python path (law (2): a filtered target is a new '
-          'IK target every cycle)')
+    print('python*: the compiled servo ran most cycles on the Python path (none expected: law (2) in a target '
+          'transition runs compiled, its IK from the last q_d each cycle, computeJointJacobians per iteration)')
     print('paper: B of (11) alone took 50-60 ms per update on the 1990 NIST testbed')
     print('paths: compiled = the C kernel (servo/kernel.py, the default where built), python = the pure-Python fast '
           'path (kernel=python), reference = fast=False (the test oracle)')

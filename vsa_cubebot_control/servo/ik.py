@@ -34,7 +34,6 @@ def solve_ik(kin: Kinematics, p_d: np.ndarray, R_d: np.ndarray, q0: np.ndarray, 
     residual does not converge.
     """
     q = np.array(q0, dtype=float)
-    e = np.zeros(6)
     use_elbow = elbow is not None and kin.robot.nv == 7
     if use_elbow and elbow_angle is None:
         elbow_angle = ElbowAngle(kin)
@@ -50,6 +49,7 @@ def solve_ik(kin: Kinematics, p_d: np.ndarray, R_d: np.ndarray, q0: np.ndarray, 
             return q
         max_iter -= done            # status 1: numpy goes on from this q (a rotation error near pi)
         kin_at_q0 = False
+    e = np.zeros(6)
     for i in range(max_iter):
         if i or not kin_at_q0:
             kin.update(q, gravity=False)

@@ -12,8 +12,13 @@ that do not already call ``computeAllTerms``) and joint-limit avoidance; the URD
 the torque limits. The same numbers as the pure-Python fast path and the reference path
 (``test/test_servo_fast_path.py``, ``test/test_servo_null_space.py``, 1e-12).
 
+Law (2) in a filtered target transition (a new IK target every cycle) runs here too: the target's
+step (``pose_step``, the C of ``CommandFilter.peek_pose``), then its IK from the last q_d
+(``servo.target_ik``, the C loop ``ik_solve``), then the cycle with that q_d; the step is
+committed only if the cycle ran.
+
 Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
-no elbow target yet), a new IK target (law 2, also every cycle of a filtered target transition), a
+no elbow target yet), a new unfiltered IK target (law 2), an IK that does not converge, a
 non-finite, non-physical or stale state, a rotation error near pi, an unhealthy elbow
 parameterisation, a failing law, a non-finite torque.
 The kernel only returns a code for those before it changes any state. In compiled mode every
