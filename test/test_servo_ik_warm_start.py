@@ -140,7 +140,7 @@ def test_c_ik_loop_gives_numpys_numbers(arm, offsets, monkeypatch):
     for _ in range(10):
         kin.update(q0 + rng.uniform(-0.6, 0.6, 7), gravity=False)
         cases.append((kin.p.copy(), kin.R.copy(), q0 + rng.uniform(-0.3, 0.3, 7)))
-    if kernel_module.available():
+    if kernel_module.wanted('auto'):                            # (built, and VSA_CUBEBOT_KERNEL allows it)
         assert kernel_module.ik_loop(robot.kinematics()) is not None
     far = robot.reference[:3, 3] + [5.0, 0.0, 0.0]              # out of reach
     results = []
