@@ -2,9 +2,12 @@
 
     PYTHONPATH=. /work/venv/bin/python bench/bench_demo.py
 
-0. Markers and TF: ``vsa-cubebot demo --no-animations`` (state_publisher + drawing_markers running,
-   /tf and the markers recorded) against ``--no-viz`` (neither), alternated twice in this one run:
-   wall-time ratio vs the 1.10 goal.
+    PYTHONPATH=. /work/venv/bin/python bench/bench_demo.py --runs 3 --viz-only   # part 0 only
+
+0. Markers and TF: ``vsa-cubebot demo --no-animations`` (the simulator publishing /tf,
+   drawing_markers running, /tf and the markers recorded) against ``--no-viz`` (neither),
+   alternated ``--runs`` times (default 3) in this one run: every run's wall and CPU time, the
+   ratio of the mean wall times vs the 1.10 goal, and the ratio of the CPU times.
 1. ``vsa-cubebot demo`` (default settings, one GIF per trial, into a temporary folder): wall time
    vs the 60 s goal, and per trial the achieved real-time factor of the lockstep graph (sim s /
    wall s); then ``render`` of its 4 s optimal trial at 20 frames/s vs the 15 s goal.
@@ -13,6 +16,7 @@
    measured by a probe node, vs the bridge's 200 Hz.
 """
 
+import argparse
 import json
 import os
 import random
@@ -48,7 +52,15 @@ def _demo(env, out, *extra):
     return wall, json.loads((Path(out) / 'report.json').read_text())
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--runs', type=int, default=3, help='alternated runs of each setting in part 0 (>= 1)')
+    ap.add_argument('--viz-only', action='store_true', help='part 0 only')
+    args = ap.parse_args(argv)
+    if args.runs < 1:
+        print(f'bench_demo: --runs {args.runs}: give at least 1', file=sys.stderr)
+        return 2
+    runs = args.runs
     env = dict(os.environ)
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     domain = random.SystemRandom().randint(101, 200)
@@ -58,26 +70,31 @@ def main() -> int:
         #    them (--no-viz), alternated, side by side in this one run
         walls = {'viz': [], 'no_viz': []}
         cpus = {'viz': [], 'no_viz': []}
-        for k, (key, extra) in enumerate([('no_viz', ('--no-viz',)), ('viz', ('--no-animations',))] * 2):
-            print(f'  [{k + 1}/4] demo {" ".join(extra)} ...', file=sys.stderr, flush=True)
+        loads = [os.getloadavg()[0]]
+        for k, (key, extra) in enumerate([('no_viz', ('--no-viz',)), ('viz', ('--no-animations',))] * runs):
+            print(f'  [{k + 1}/{2 * runs}] demo {" ".join(extra)} ...', file=sys.stderr, flush=True)
             out_k = str(Path(tmp) / f'{key}{k}')
             wall_k, _ = _demo(env, out_k, *extra)
             if wall_k is None:
                 return 1
             walls[key].append(wall_k)
             cpus[key].append(CPU[out_k])
-        print('== markers and TF (state_publisher + drawing_markers, recorded), 2 alternated runs each'
-              f' (load average {os.getloadavg()[0]:.2f})')
+            loads.append(os.getloadavg()[0])
+        print(f'== markers and TF (vsa_cube_sim publish_tf + drawing_markers, recorded), {runs} alternated runs each'
+              f' (1-min load average {min(loads):.2f} .. {max(loads):.2f} before / between / after the runs)')
         for key in ('no_viz', 'viz'):
             print(f'demo {key:7s} wall  ' + ', '.join(f'{w:6.1f}' for w in walls[key])
-                  + f' s   mean {sum(walls[key]) / 2:6.1f} s')
+                  + f' s   mean {sum(walls[key]) / runs:6.1f} s')
         ratio = sum(walls['viz']) / sum(walls['no_viz'])
-        print(f'with / without markers+TF  ratio {ratio:5.3f}   goal <= 1.10')
+        print(f'with / without markers+TF  ratio {ratio:5.3f}   goal <= 1.10   (of the mean wall times; run by run '
+              + ', '.join(f'{v / n:5.3f}' for v, n in zip(walls['viz'], walls['no_viz'])) + ')')
         for key in ('no_viz', 'viz'):
             print(f'demo {key:7s} CPU   ' + ', '.join(f'{c:6.1f}' for c in cpus[key])
                   + f' s   (all its processes, user + system)')
         print(f'CPU with / without         ratio {sum(cpus["viz"]) / sum(cpus["no_viz"]):5.3f}   '
               '(the wall ratio on a machine with idle cores is at most this)')
+        if args.viz_only:
+            return 0
         # 1. what `make demo` runs (with one GIF per trial)
         print('  [demo with animations] ...', file=sys.stderr, flush=True)
         wall, report = _demo(env, str(Path(tmp) / 'full'))

@@ -65,3 +65,31 @@ def test_recorder_uses_the_public_transport_api(pair, tmp_path, monkeypatch):
         (conn,) = reader.connections
         got = [(p.reliability.name, p.depth) for p in conn.ext.offered_qos_profiles]
     assert got == [('BEST_EFFORT', 3), ('RELIABLE', 7)]
+
+
+def test_discovery_stops_once_every_requested_topic_is_subscribed(pair, tmp_path, monkeypatch):
+    """As ros2 bag record: the bus is looked at until the last requested topic appears, then never
+    again (each look reads every endpoint's QoS); a topic announced later is still recorded."""
+    pub_side, rec_side = pair
+    first = pub_side.create_publisher(m.String, '/qos_probe/first', QoS.STREAM)
+    assert rec_side.spin_until(lambda: any(i.name == '/qos_probe/first' for i in rec_side.get_topic_names_and_types()),
+                               10)
+    looks = []
+    real = rec_side.get_topic_names_and_types
+    monkeypatch.setattr(rec_side, 'get_topic_names_and_types', lambda: looks.append(1) or real())
+    with McapBagWriter(tmp_path / 'stop.mcap') as writer:
+        rec = Recorder(rec_side, writer, ['/qos_probe/first', '/qos_probe/later'], discovery_period_s=0.02)
+        rec_side.spin_until(lambda: False, 0.3)
+        assert rec.discovering and len(looks) >= 5 and set(rec.counts) == {'/qos_probe/first'}
+        later = pub_side.create_publisher(m.String, '/qos_probe/later', QoS.STREAM)
+        assert rec_side.spin_until(lambda: not rec.discovering, 10)
+        stopped_at = len(looks)
+        rec_side.spin_until(lambda: False, 0.3)
+        assert len(looks) == stopped_at            # no look at the bus after the last subscription
+        assert rec_side.spin_until(lambda: later.get_subscription_count() == 1 and first.get_subscription_count() == 1,
+                                   10)
+        later.publish(m.String(data='x'))
+        first.publish(m.String(data='y'))
+        assert rec_side.spin_until(lambda: rec.counts['/qos_probe/later'] == 1 and rec.counts['/qos_probe/first'] == 1,
+                                   10)
+        rec.close()

@@ -19,7 +19,10 @@ has none yet, from the caller's ``fallback_qos`` (the topic contract of the appl
 :data:`vsa_cubebot_control.topics.CONTRACT_QOS`), else :data:`QoS.STREAM`.
 
 Topics: the given list, or (no list) every topic announced on the bus, re-discovered every
-``discovery_period_s``. Topics of an unknown type are reported once and skipped.
+``discovery_period_s``. Topics of an unknown type are reported once and skipped. With a list,
+discovery stops once every listed topic is subscribed (as ``ros2 bag record`` does: "All requested
+topics are subscribed. Stopping discovery..."): a look at the bus reads every endpoint's QoS and
+cost the lockstep demo's recorder more CPU time than the recording itself.
 """
 
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
@@ -72,12 +75,19 @@ class Recorder:
                            if self.use_sim_time else None)
         self._subscriptions: Dict[str, Any] = {}
         self._reported: set = set()
-        self._timers = [transport.create_timer(discovery_period_s, self.discover),
-                        transport.create_timer(0.2, writer.flush_if_due)]
+        self._discovery_timer = transport.create_timer(discovery_period_s, self.discover)
+        self._timers = [self._discovery_timer, transport.create_timer(0.2, writer.flush_if_due)]
         self.discover()
+
+    @property
+    def discovering(self) -> bool:
+        """False once every requested topic is subscribed (never without a list)."""
+        return self.requested is None or any(t not in self._subscriptions for t in self.requested)
 
     def discover(self) -> None:
         """Subscribe to topics that appeared (or, for a requested list, whose type is now known)."""
+        if not self.discovering:
+            return
         on_bus = {info.name: info.types for info in self.transport.get_topic_names_and_types()}
         names = self.requested if self.requested is not None else sorted(on_bus)
         for topic in names:
@@ -96,6 +106,9 @@ class Recorder:
                     self.log(f'skipping {topic}: unknown type {", ".join(types)}')
                 continue
             self._subscribe(topic, known[0])
+        if not self.discovering:
+            self._discovery_timer.cancel()
+            self.log('all requested topics are subscribed: discovery stopped')
 
     def _subscribe(self, topic: str, ros_type: str) -> None:
         offered = discovered_qos(self.transport, topic)

@@ -35,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="trial I reference heights for the sweep, mm, each -50..50 ('' = no sweep)")
     parser.add_argument('--no-gravity-compensation', action='store_true')
     parser.add_argument('--no-viz', action='store_true',
-                        help='no state_publisher / drawing_markers (no /tf, markers) and no animations')
+                        help='no /tf from the simulator, no drawing_markers (no markers) and no animations')
     parser.add_argument('--no-animations', action='store_true', help='record TF and markers but render no GIFs')
     parser.add_argument('--animation-fps', type=float, default=20.0, metavar='F',
                         help='frames per second of sim time of the per-trial GIFs (default 20)')

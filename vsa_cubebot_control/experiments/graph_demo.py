@@ -48,7 +48,8 @@ MAX_REFERENCE_HEIGHT_MM = 50.0  # |reference height| accepted by --reference-hei
 RECORDED = (CLOCK, DESIRED_PATH, EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY,
             PRESET_TRAJECTORY, MODULE_COMMAND, MODULE_MEASUREMENTS, JOINT_STATES,
             PEN_TIP, CONTACT_WRENCH, IN_CONTACT, DIAGNOSTICS)
-#: What RViz / Foxglove / `vsa-cubebot render` draw (state_publisher, drawing_markers; --no-viz leaves them out).
+#: What RViz / Foxglove / `vsa-cubebot render` draw (vsa_cube_sim's publish_tf, drawing_markers; --no-viz leaves
+#: them out).
 VIZ_RECORDED = (ROBOT_DESCRIPTION, TF, TF_STATIC, DRAWING_SCENE, DRAWING_LIVE,
                 TRACKING_ERROR)
 VIZ_STREAMS = ((TF, 'TFMessage', 'TF'), (DRAWING_LIVE, 'MarkerArray', 'STREAM'),
@@ -249,7 +250,7 @@ class DemoOptions:
     def backend_of(self, node: str) -> str:
         """The transport ``node`` runs on."""
         return dict(self.node_backends).get(node, self.backend)
-    viz: bool = True               # state_publisher + drawing_markers run, /tf and markers recorded
+    viz: bool = True               # vsa_cube_sim publishes /tf, drawing_markers runs; both recorded
     animations: bool = True        # one GIF per trial (needs viz)
     animation_fps: float = 20.0
 
@@ -373,10 +374,8 @@ class _TrialGraph:
                                 backend=opts.backend_of('stiffness_optimizer')),
                     NodeProcess('preset_lookup', 'preset_lookup', [self.params_file],
                                 backend=opts.backend_of('preset_lookup'))]
-        if opts.viz:   # /robot_description + /tf and the markers, for RViz / Foxglove / render
-            planners += [NodeProcess('state_publisher', 'state_publisher', [self.params_file],
-                                     {'publish_frequency': 1000.0}, backend=opts.backend),
-                         NodeProcess('drawing_markers', 'drawing_markers', [self.params_file],
+        if opts.viz:   # the markers, for RViz / Foxglove / render (/robot_description and /tf: the simulator)
+            planners += [NodeProcess('drawing_markers', 'drawing_markers', [self.params_file],
                                      {'reference_height_mm': opts.reference_height_mm}, backend=opts.backend)]
         self.launcher.start(nodes=planners)
         transport = self.transport = create_transport('demo_recorder', backend=opts.backend)
@@ -438,7 +437,7 @@ class _TrialGraph:
         clock['now'], clock['first_tip'] = 0.0, None
         self.progress.update(base, f'trial {name}: starting vsa_cube_sim and module_bridge', force=True)
         sim = NodeProcess('vsa_cube_sim', 'vsa_cube_sim', [self.params_file],
-                          {'step_mode': 'lockstep', 'publish_clock': True,
+                          {'step_mode': 'lockstep', 'publish_clock': True, 'publish_tf': opts.viz,
                            'reference_height_mm': opts.reference_height_mm}, backend=opts.backend_of('vsa_cube_sim'))
         bridge = NodeProcess('module_bridge', 'module_bridge', [self.params_file],
                              {'use_sim_time': True, 'fixed_stiffness_nm_per_rad': float(fixed),

@@ -57,7 +57,7 @@ from ._diagnostics import OK, Diagnostics
 from ._joint_names import module_state_names, shaft_names, stiffness_names
 from ._markers import arrow, color, delete, line_strip, stiffness_ellipsoid, triangle_list
 from ._trajectory_msgs import FRAME_ID, name_order, parse_trajectory
-from .state_publisher import transform_msg
+from ._robot_state import transform_msg
 from ..topics import (CONTACT_WRENCH, DESIRED_PATH, DRAWING_LIVE, DRAWING_SCENE, MODULE_MEASUREMENTS, PEN_TIP,
                       STIFFNESS_TRAJECTORY, TF_STATIC, TRACKING_ERROR)
 

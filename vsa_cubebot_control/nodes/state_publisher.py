@@ -1,7 +1,9 @@
 """``state_publisher``: /robot_description, /tf_static and /tf from a URDF and /joint_states.
 
 A small stand-in for ROS 2's ``robot_state_publisher`` that runs on either transport (thin node;
-the kinematics are :class:`..viz.robot_tree.RobotTree`, Pinocchio FK of the URDF):
+the publishers are :class:`._robot_state.RobotStatePublishers`, the kinematics
+:class:`..viz.robot_tree.RobotTree`, Pinocchio FK of the URDF; ``vsa_cube_sim`` with ``publish_tf``
+sends the same three topics from its own state instead, see doc/visualization.md):
 
 - ``/robot_description`` (std_msgs/String, ``QoS.PLAN``: reliable, transient-local, keep-last 1,
   as robot_state_publisher offers it): the URDF text, once at start (latched);
@@ -25,21 +27,17 @@ node keeps its last output.
 
 import math
 import sys
-from pathlib import Path
 from typing import List, Optional
 
 from ..bags.extract import joint_state_message
-from ..config_files import share_file
-from ..errors import ConfigError, VsaCubebotError
+from ..errors import VsaCubebotError
 from ..parameter_table import Param, ParameterTable
 from ..transport import QoS, Transport, run_node
 from ..transport.parameter_table import declare_table
-from ..transport.messages import (Header, JointState, Quaternion, String, TFMessage, Transform, TransformStamped,
-                                  Vector3, tf_message_bytes)
-from ..rotations import quaternion_xyzw
-from ..viz.robot_tree import RobotTree
+from ..transport.messages import JointState
 from ._diagnostics import OK, Diagnostics
-from ..topics import JOINT_STATES, ROBOT_DESCRIPTION, TF, TF_STATIC
+from ._robot_state import RobotStatePublishers, load_description
+from ..topics import JOINT_STATES
 
 NODE_NAME = 'state_publisher'
 #: The node's parameters (robot_state_publisher's names); the one source, see msg_docs/parameters/.
@@ -52,51 +50,19 @@ PARAMETERS = ParameterTable(NODE_NAME, (
 ))
 
 
-def transform_msg(stamp, parent: str, child: str, T) -> TransformStamped:
-    """TransformStamped of the 4x4 pose ``T`` of ``child`` in ``parent``."""
-    x, y, z, w = quaternion_xyzw(T[:3, :3])
-    p = T[:3, 3]
-    return TransformStamped(header=Header(stamp=stamp, frame_id=parent), child_frame_id=child,
-                            transform=Transform(translation=Vector3(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                                rotation=Quaternion(x=x, y=y, z=z, w=w)))
-
-
-def load_description(text: str, urdf_file: str) -> str:
-    """URDF text from the ``robot_description`` / ``urdf_file`` parameters (exactly one is needed)."""
-    if text.strip():
-        return text
-    if not urdf_file.strip():
-        raise ConfigError(NODE_NAME, 'set robot_description (URDF text) or urdf_file (a URDF path)')
-    path = Path(urdf_file)
-    if not path.is_absolute() and not path.is_file():
-        path = share_file(urdf_file)
-    try:
-        return path.read_text(encoding='utf-8')
-    except OSError as exc:
-        raise ConfigError(str(path), f'cannot read the URDF: {exc.strerror or exc}') from None
-
-
 class StatePublisher:
     def __init__(self, transport: Transport) -> None:
         t = self.t = transport
         p = declare_table(t, PARAMETERS)
-        urdf = load_description(p['robot_description'], p['urdf_file'])
-        self.tree = RobotTree.from_urdf(urdf)
+        urdf = load_description(p['robot_description'], p['urdf_file'], NODE_NAME)
         self.min_interval_ns = int(1e9 / p['publish_frequency']) - 1000      # 1 us slack for stamp round-off
-        self.prefix = p['frame_prefix']
         self.last_ns: Optional[int] = None
         self.published = 0
         self.diag = Diagnostics(t, f'{t.node_name}: tf')
-        self.diag.set(OK, f'{self.tree.name}: waiting for /joint_states')
         t.add_on_set_parameters_callback(self._on_set)
-        self.description_pub = t.create_publisher(String, ROBOT_DESCRIPTION, QoS.PLAN)
-        self.static_pub = t.create_publisher(TFMessage, TF_STATIC, QoS.PLAN)
-        self.tf_pub = t.create_publisher(TFMessage, TF, QoS.TF)
-        self.description_pub.publish(String(data=urdf))
-        stamp = t.now_msg()
-        self.static_pub.publish(TFMessage(transforms=[
-            transform_msg(stamp, self.prefix + j.parent, self.prefix + j.child, T)
-            for j, T in self.tree.fixed_transforms()]))
+        self.robot = RobotStatePublishers(t, urdf, p['frame_prefix'])    # description + static TF, latched
+        self.tree = self.robot.tree
+        self.diag.set(OK, f'{self.tree.name}: waiting for /joint_states')
         # keep up to 100 joint states queued (reliable, volatile: matches any STREAM publisher): at the
         # lockstep demo's pace a 10-deep reader history overflowed now and then and lost a /tf sample
         t.create_serialized_subscription(JointState, JOINT_STATES, self._on_joint_state, QoS.TF)
@@ -124,14 +90,9 @@ class StatePublisher:
             positions[name] = value
         if self.last_ns is not None and ns >= self.last_ns and ns - self.last_ns < self.min_interval_ns:
             return
-        transforms = self.tree.joint_poses(positions)
-        if not transforms:
+        if not self.robot.publish_tf(ns, positions):
             return
         self.last_ns = ns
-        p = self.prefix
-        sec, nsec = divmod(ns, 1_000_000_000)
-        self.tf_pub.publish_serialized(tf_message_bytes([(sec, nsec, p + j.parent, p + j.child, xq[:3], xq[3:])
-                                                         for j, xq in transforms]))
         self.published += 1
         if self.published == 1:
             self.diag.set(OK, f'{self.tree.name}: publishing /tf', {'moving_joints': len(self.tree.moving)})

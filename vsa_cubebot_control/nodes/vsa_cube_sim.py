@@ -11,7 +11,14 @@ gravity, module servos). This node only wires it:
   pen_tip`` (PointStamped: the pen's tool point, the felt-tip point on the pen axis that the plan
   commands; m, base_link; the same point the offline trials evaluate), ``/vsa_cube_sim/contact_wrench`` (WrenchStamped: force of the surface on the
   pen, N, and its moment about the tip centre, Nm, base_link), ``/vsa_cube_sim/in_contact`` (Bool),
-  ``/diagnostics`` and, with ``publish_clock``, ``/clock`` (sim time, starts at 0).
+  ``/diagnostics`` and, with ``publish_clock``, ``/clock`` (sim time, starts at 0);
+- with ``publish_tf`` (default off), robot_state_publisher's topics from its own state
+  (:class:`._robot_state.RobotStatePublishers`, the URDF ``urdf_file``): ``/robot_description``
+  and ``/tf_static`` (latched, stamped sim time 0) at start, and with every pen tip one ``/tf``
+  message of the simulated shaft angles q (all modules, answering or not: the true pose) at the
+  pen tip's stamp, so the pen tip read from TF is the published one. This replaces a
+  ``state_publisher`` on ``/joint_states`` in a simulated graph (the demo does so); on real
+  modules ``state_publisher`` (or ROS 2's robot_state_publisher) does it from ``/joint_states``.
 
 Stepping (``step_mode``): ``realtime`` steps at ``rate_hz`` x ``real_time_factor`` per wall second;
 ``lockstep`` steps once per command received (so a bridge on ``use_sim_time`` and this node advance
@@ -46,6 +53,7 @@ from ..vsa.command_check import command_violation
 from ..vsa.module_config import load_vsa_config
 from ._diagnostics import OK, WARN, Diagnostics
 from ._joint_names import module_state_names, preset_names, shaft_names
+from ._robot_state import RobotStatePublishers, load_description
 from ._stamps import time_msg
 from ._trajectory_msgs import FRAME_ID, name_order
 from ..topics import CLOCK, CONTACT_WRENCH, IN_CONTACT, MODULE_COMMAND, MODULE_MEASUREMENTS, PEN_TIP
@@ -73,6 +81,10 @@ PARAMETERS = ParameterTable(NODE_NAME, (
     Param('unresponsive_modules', [], 'fault injection: 1-based module ids that stop answering (0 = none)',
           type='integer_array'),
     Param('unresponsive_after_s', 0.0, '... from this sim time on', 's', range=(0.0, math.inf)),
+    Param('publish_tf', False, 'publish /robot_description, /tf_static and, per pen tip, /tf of the simulated '
+          "shaft angles (robot_state_publisher's topics; then run no state_publisher)", read_only=True),
+    Param('urdf_file', 'config/urdf/vsa_cubebot.urdf', 'with publish_tf: the URDF, absolute or relative to the '
+          'package share directory; its moving joints must include every cube<i>_shaft_joint', read_only=True),
 ))
 WORLD_KEYS = tuple(p.name for p in WORLD_PARAMETERS)
 
@@ -121,7 +133,8 @@ class VsaCubeSim:
         for i in self.faulty:
             if not 1 <= i <= self.n:
                 raise ConfigError('vsa_cube_sim unresponsive_modules', f'{i}: allowed 1..{self.n} (0 = none)')
-        self.cmd_names = shaft_names(self.n) + preset_names(self.n)
+        self.shaft_names = shaft_names(self.n)
+        self.cmd_names = self.shaft_names + preset_names(self.n)
         self.state_names = module_state_names(self.n)
         self.eq = None
         self.preset = None
@@ -136,6 +149,7 @@ class VsaCubeSim:
         self.wrench_pub = t.create_publisher(WrenchStamped, CONTACT_WRENCH, QoS.STREAM)
         self.contact_pub = t.create_publisher(Bool, IN_CONTACT, QoS.STREAM)
         self.clock_pub = t.create_publisher(Clock, CLOCK, QoS.CLOCK) if self.publish_clock else None
+        self.robot = self._robot_state(p['urdf_file']) if p['publish_tf'] else None
         self.diag = Diagnostics(t, f'{t.node_name}: simulation')
         self.diag.set(OK, 'waiting for the first command')
         self._js = JointState(name=[], position=[], velocity=[], effort=[])
@@ -146,6 +160,17 @@ class VsaCubeSim:
             t.create_timer(dt / self.rtf, self._step)
         t.create_timer(max(0.01, min(0.2, self.lockstep_timeout / 2)), self._watchdog)
         t.create_timer(1.0, self._report)
+
+    def _robot_state(self, urdf_file: str) -> RobotStatePublishers:
+        """/robot_description and /tf_static sent (latched, sim time 0); /tf follows in :meth:`_publish`."""
+        robot = RobotStatePublishers(self.t, load_description('', urdf_file, 'vsa_cube_sim urdf_file'),
+                                     static_stamp=time_msg(0))
+        moving = {j.name for j in robot.tree.moving}
+        missing = [name for name in self.shaft_names if name not in moving]
+        if missing:
+            raise ConfigError('vsa_cube_sim urdf_file', f'{urdf_file}: no moving joint named {", ".join(missing)} '
+                              f'(the URDF moves {", ".join(sorted(moving)) or "nothing"})')
+        return robot
 
     # ---- parameters
     def _on_set(self, changes):
@@ -216,7 +241,8 @@ class VsaCubeSim:
         self._publish(state)
 
     def _publish(self, s) -> None:
-        stamp = time_msg(int(round(s.time * 1e9)))
+        ns = int(round(s.time * 1e9))
+        stamp = time_msg(ns)
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=stamp))
         responding = self.sim.module_responding
@@ -239,6 +265,8 @@ class VsaCubeSim:
             force=Vector3(x=float(f[0]), y=float(f[1]), z=float(f[2])),
             torque=Vector3(x=float(m[0]), y=float(m[1]), z=float(m[2])))))
         self.contact_pub.publish(Bool(data=bool(s.in_contact)))
+        if self.robot is not None:
+            self.robot.publish_tf(ns, dict(zip(self.shaft_names, s.q.tolist())))
 
     def _report(self) -> None:
         if not self.started:

@@ -817,21 +817,46 @@ def serialize(msg: Any) -> bytes:
 
 def tf_message_bytes(transforms: Sequence[Tuple[int, int, str, str, Sequence[float], Sequence[float]]]) -> bytes:
     """CDR bytes of a tf2_msgs/TFMessage, packed directly (the generic serializer takes ~1 ms for a
-    4-transform message in Python; this ~20 us). Each entry: ``(sec, nanosec, frame_id,
+    4-transform message in Python; this ~10 us). Each entry: ``(sec, nanosec, frame_id,
     child_frame_id, (x, y, z) m, (qx, qy, qz, qw))``. Equal to :func:`serialize` of the mirror
-    (tested against it and against rosbags)."""
-    out = bytearray(b'\x00\x01\x00\x00')
-    out += _U32.pack(len(transforms))
-    for sec, nsec, parent, child, xyz, q in transforms:
-        _align(out, 4)
-        out += _TIME.pack(int(sec), int(nsec))
-        for name in (parent, child):
-            _align(out, 4)
+    (tested against it and against rosbags). The layout (names, padding) of a frame-name list is
+    built once and kept (:func:`_tf_layout`): a publisher sends the same frames every time."""
+    layout, blocks = _tf_layout(tuple((t[2], t[3]) for t in transforms))
+    values: List[Any] = []
+    add, floats = values.extend, map
+    for (sec, nsec, _, _, xyz, q), block in zip(transforms, blocks):
+        add((int(sec), int(nsec), block))
+        add(floats(float, xyz))
+        add(floats(float, q))
+    return layout.pack(b'\x00\x01\x00\x00', len(blocks), *values)
+
+
+_TF_LAYOUTS: Dict[Tuple[Tuple[str, str], ...], Tuple[struct.Struct, List[bytes]]] = {}
+
+
+def _tf_layout(frames: Tuple[Tuple[str, str], ...]) -> Tuple[struct.Struct, List[bytes]]:
+    """(struct of a whole TFMessage with these (frame_id, child_frame_id) pairs, their CDR name blocks):
+    per transform ``iI`` stamp, the two strings as one ``s`` field, pad, ``7d`` pose."""
+    found = _TF_LAYOUTS.get(frames)
+    if found is not None:
+        return found
+    fmt, blocks, off = ['<4sI'], [], 4        # payload offset after the sequence length
+    for names in frames:
+        fmt.append('x' * (-off % 4) + 'iI')
+        off += -off % 4 + 8
+        block = b''
+        for name in names:
             raw = name.encode('utf-8')
-            out += _U32.pack(len(raw) + 1) + raw + b'\x00'
-        _align(out, 8)
-        out += _SEVEN_F64.pack(*(float(v) for v in xyz), *(float(v) for v in q))
-    return bytes(out)
+            pad = -(off + len(block)) % 4
+            block += bytes(pad) + _U32.pack(len(raw) + 1) + raw + b'\x00'
+        blocks.append(block)
+        off += len(block)
+        fmt.append(f'{len(block)}s' + 'x' * (-off % 8) + '7d')
+        off += -off % 8 + 56
+    found = (struct.Struct(''.join(fmt)), blocks)
+    if len(_TF_LAYOUTS) < 256:                 # bounded: a node has a few frame lists
+        _TF_LAYOUTS[frames] = found
+    return found
 
 
 def vector3_stamped_bytes(sec: int, nanosec: int, frame_id: str, xyz: Sequence[float]) -> bytes:
