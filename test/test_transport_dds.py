@@ -529,3 +529,27 @@ def test_node_list_sees_other_processes_and_forgets_them(env):
     # the talker's participant is gone: its nodes leave the list
     assert spin_until([me], lambda: ('talker', '/') not in me.get_node_names_and_namespaces(), 15)
     me.shutdown()
+
+
+def test_discovered_writers_follow_writers_that_come_go_and_change():
+    """get_topic_names_and_types / get_publishers_qos read only unread discovery samples into a
+    cache: a writer that is destroyed, re-created with other QoS, or whose process shuts down
+    shows at once as it is now (not as it was first seen)."""
+    a, b = node('disc_a'), node('disc_b')
+    try:
+        def topics():
+            return {ti.name for ti in a.get_topic_names_and_types()}
+        assert '/disc_probe' not in topics()
+        pub = b.create_publisher(String, '/disc_probe', QoS.STREAM)
+        assert spin_until([a], lambda: '/disc_probe' in topics(), 5)
+        assert a.get_publishers_qos('/disc_probe') == [QoS.STREAM.for_writer()]
+        assert a.get_publishers_qos('/disc_probe') == [QoS.STREAM.for_writer()]   # read again: still there
+        b.destroy(pub)
+        assert spin_until([a], lambda: '/disc_probe' not in topics(), 5) and a.get_publishers_qos('/disc_probe') == []
+        b.create_publisher(String, '/disc_probe', QoS.PLAN)
+        b.create_publisher(String, '/disc_probe_2', QoS.STREAM)
+        assert spin_until([a], lambda: a.get_publishers_qos('/disc_probe') == [QoS.PLAN], 5)
+        b.shutdown()
+        assert spin_until([a], lambda: not topics() & {'/disc_probe', '/disc_probe_2'}, 5)
+    finally:
+        a.shutdown(), b.shutdown()

@@ -225,8 +225,8 @@ class _Participant:
         self._info_writer = DataWriter(self.dp, self.topic(DISCOVERY_TOPIC, msgs.ParticipantEntitiesInfo),
                                        qos=info_qos)
         from cyclonedds.builtin import BuiltinDataReader, BuiltinTopicDcpsParticipant, BuiltinTopicDcpsPublication
-        self._pub_reader = BuiltinDataReader(self.dp, BuiltinTopicDcpsPublication)
-        self._part_reader = BuiltinDataReader(self.dp, BuiltinTopicDcpsParticipant)
+        self._pubs = _AliveSamples(BuiltinDataReader(self.dp, BuiltinTopicDcpsPublication))
+        self._parts = _AliveSamples(BuiltinDataReader(self.dp, BuiltinTopicDcpsParticipant))
         # ros_discovery_info is keyless: keep a deep reader history and fold it into a graph cache
         self._info_reader = DataReader(self.dp, self.topic(DISCOVERY_TOPIC, msgs.ParticipantEntitiesInfo),
                                        qos=dds_qos(QoS(RELIABLE, TRANSIENT_LOCAL, 'keep_last', 100),
@@ -285,10 +285,10 @@ class _Participant:
                                                                  node_entities_info_seq=nodes))
 
     def publications(self) -> List[Any]:
-        """Alive DCPSPublication samples (all writers known to this participant, ours included)."""
+        """Alive DCPSPublication samples (all writers known to this participant, ours included).
+        A writer that goes away shows as an unread sample of its instance that is not alive."""
         with self._lock:
-            samples = self._pub_reader.read(N=100000)
-        return [s for s in samples if _alive(s)]
+            return self._pubs.read()
 
     def processes(self) -> Dict[bytes, Tuple[str, Optional[int]]]:
         """Participant GUID -> (host name, process id) of every alive participant, from the
@@ -296,10 +296,8 @@ class _Participant:
         from cyclonedds.core import Policy as _Policy
         out: Dict[bytes, Tuple[str, Optional[int]]] = {}
         with self._lock:
-            samples = self._part_reader.read(N=100000)
+            samples = self._parts.read()
         for sample in samples:
-            if not _alive(sample):
-                continue
             props = {p.key: p.value for p in (sample.qos or []) if isinstance(p, _Policy.Property)}
             pid = props.get('__Pid', '')
             out[sample.key.bytes] = (props.get('__Hostname', ''), int(pid) if pid.isdigit() else None)
@@ -312,8 +310,29 @@ class _Participant:
             for sample in self._info_reader.take(N=1000):
                 self._graph[bytes(sample.gid.data)] = [(n.node_name, n.node_namespace)
                                                        for n in sample.node_entities_info_seq]
-            alive = {p.key.bytes for p in self._part_reader.read(N=100000) if _alive(p)} | {self.gid}
+            alive = {p.key.bytes for p in self._parts.read()} | {self.gid}
             return sorted(node for gid, nodes in self._graph.items() if gid in alive for node in nodes)
+
+
+class _AliveSamples:
+    """The alive instances of a builtin-topic reader (DCPSPublication, DCPSParticipant), kept from
+    its unread samples only: a new or changed entity is an unread sample, one that is gone an unread
+    sample of an instance that is no longer alive. Reading every sample at each look converted
+    every entity's QoS in Python (~0.1 s per look at the demo's ~150 writers). Call under a lock."""
+
+    def __init__(self, reader: Any) -> None:
+        self.reader = reader
+        self.unread = ReadCondition(reader, ViewState.Any | SampleState.NotRead | InstanceState.Any)
+        self.alive: Dict[int, Any] = {}   # instance handle -> newest sample
+
+    def read(self) -> List[Any]:
+        for sample in self.reader.read(N=100000, condition=self.unread):
+            handle = sample.sample_info.instance_handle
+            if not _alive(sample):
+                self.alive.pop(handle, None)
+            elif sample.sample_info.valid_data:
+                self.alive[handle] = sample
+        return list(self.alive.values())
 
 
 def _alive(sample: Any) -> bool:
