@@ -61,6 +61,9 @@ vsa_cube_sim:
     lockstep_timeout_s: 0.5          # lockstep: step anyway after this much wall time without a command
     unresponsive_modules: [0]        # fault injection: 1-based module ids that stop answering (0 = none)
     unresponsive_after_s: 0.0        # ... from this sim time on
+    publish_tf: false                # true: /robot_description, /tf_static and /tf (per pen tip) from the
+                                     # simulator itself; then run no state_publisher (vsa-cubebot demo sets it)
+    urdf_file: config/urdf/vsa_cubebot.urdf   # the URDF of publish_tf
 
 state_publisher:
   ros__parameters:

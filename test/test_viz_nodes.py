@@ -186,3 +186,57 @@ def test_state_publisher_follows_the_simulated_k1607(domain):
         probe.close()
         stop(pub)
         stop(sim)
+
+
+def test_vsa_cube_sim_publishes_description_and_tf_from_its_own_state(domain):
+    """publish_tf: the simulator sends /robot_description and /tf_static (latched, sim time 0) and,
+    with every pen tip, a /tf of its shaft angles at the pen tip's stamp; the pen tip composed
+    from TF is the published one (1e-9 m), also while module 2 does not answer (the TF keeps the
+    true pose); realtime stepping here, so the stamps are whatever the steps are."""
+    from vsa_cubebot_control.nodes._trajectory_msgs import trajectory_msg
+    from vsa_cubebot_control.nodes._joint_names import preset_names, shaft_names
+    sim = spawn_node(make_env(domain), 'vsa_cube_sim', 'publish_tf:=true', 'unresponsive_modules:=[2]',
+                     'unresponsive_after_s:=0.1')
+    probe = Probe(domain)
+    try:
+        cmd = probe.t.create_publisher(m.JointTrajectory, '/vsa_cubes/command', QoS.COMMAND)
+        probe.listen(m.TFMessage, '/tf', QoS.TF)
+        probe.listen(m.PointStamped, '/vsa_cube_sim/pen_tip', QoS.STREAM)
+        assert probe.wait(lambda: cmd.get_subscription_count() > 0, 30), sim.stderr.read()[-2000:]
+        probe.listen(m.String, '/robot_description', QoS.PLAN)
+        probe.listen(m.TFMessage, '/tf_static', QoS.PLAN)
+        assert probe.wait(lambda: probe.count('/robot_description') and probe.count('/tf_static'), 20)
+        assert probe.msgs['/robot_description'][-1].data == (
+            __import__('pathlib').Path(__file__).resolve().parent.parent / URDF).read_text()
+        static = _tf_map(probe.msgs['/tf_static'])
+        assert set(static) == {'base_link', 'pen_tip'} and {(s.sec, s.nanosec) for _, _, s in static.values()} == {(0, 0)}
+        cmd.publish(trajectory_msg(shaft_names(4) + preset_names(4), np.array([0.0]),
+                                   np.array([[0.0, 1.2, -1.64, -1.77, 0.5, 0.5, 0.5, 0.5]])))
+        assert probe.wait(lambda: probe.count('/vsa_cube_sim/pen_tip') > 60 and probe.count('/tf') > 60, 30)
+        tips = {(p.header.stamp.sec, p.header.stamp.nanosec): p.point for p in probe.msgs['/vsa_cube_sim/pen_tip']}
+        tfs = {}
+        for msg in probe.msgs['/tf']:
+            assert len({(t.header.stamp.sec, t.header.stamp.nanosec) for t in msg.transforms}) == 1
+            s = msg.transforms[0].header.stamp
+            assert [t.child_frame_id for t in msg.transforms] == [f'cube{i}_link' for i in range(1, 5)]
+            tfs[(s.sec, s.nanosec)] = msg
+        common = sorted(set(tips) & set(tfs))
+        assert len(common) > 50 and max(common) > (0, 200_000_000)      # past the fault at 0.1 s
+        for stamp in common:
+            tf = {c: (p, T) for c, (p, T, _) in {**static, **_tf_map([tfs[stamp]])}.items()}
+            T = compose(tf, 'pen_tip', 'base_link')
+            tip = tips[stamp]
+            assert np.abs(T[:3, 3] - [tip.x, tip.y, tip.z]).max() < 1e-9
+        assert sim.poll() is None
+    finally:
+        probe.close()
+        stop(sim)
+
+
+def test_vsa_cube_sim_with_a_urdf_without_its_joints_exits_with_one_line(domain):
+    """publish_tf with the K-1607's URDF (no cube<i>_shaft_joint): one line naming the file and the
+    missing joints, exit 2."""
+    proc = spawn_node(make_env(domain), 'vsa_cube_sim', 'publish_tf:=true', 'urdf_file:=config/urdf/k1607.urdf')
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and len(err.strip().splitlines()) == 1, err
+    assert 'k1607.urdf' in err and 'cube1_shaft_joint' in err
