@@ -108,8 +108,11 @@ class Launcher:
         self._signal_received: Optional[int] = None
 
     # ---- starting
-    def start(self, ready_timeout_s: float = 60.0, nodes: Optional[Sequence[NodeProcess]] = None) -> None:
-        """Start ``nodes`` (default: all) and wait until each logged readiness or died (NodeDied)."""
+    def start(self, ready_timeout_s: float = 60.0, nodes: Optional[Sequence[NodeProcess]] = None,
+              while_starting: Optional[Callable[[], None]] = None) -> None:
+        """Start ``nodes`` (default: all) and wait until each logged readiness or died (NodeDied);
+        ``while_starting()`` runs once the processes are spawned, before the wait (their start-up
+        and its work overlap)."""
         batch = list(nodes) if nodes is not None else self.nodes
         for spec in batch:
             if nodes is not None and spec not in self.nodes:
@@ -124,6 +127,8 @@ class Launcher:
                 th.start()
                 child.readers.append(th)
             self.children[spec.name] = child
+        if while_starting is not None:
+            while_starting()
         deadline = time.monotonic() + ready_timeout_s
         for spec in batch:
             child = self.children[spec.name]

@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from ..analysis.bag_analysis import analyze_bag, drawing_series
 from ..bags.recorder import Recorder
@@ -349,6 +349,41 @@ def start_offline_worker(opts: DemoOptions):
     return proc, queue
 
 
+class InProcessNode:
+    """A node of ``nodes/<name>.py`` in this process, on a transport of its own spun by a thread
+    (what ``python -m vsa_cubebot_control.nodes.<name> --params-file FILE -p k:=v`` runs, without
+    the process): the demo runs ``drawing_markers`` so, which saves a Python start-up and sends
+    the pen tip, wrench and measurements it reads to one process fewer (both measured in
+    bench/bench_demo.py part 0). A node error at start raises here; ``error`` holds an exception
+    that ended the spinning thread (callback errors are logged by the transport and do not)."""
+
+    def __init__(self, node_class: Callable[[Any], Any], name: str, params_file: str, parameters: Dict[str, Any],
+                 backend: str) -> None:
+        overrides = [f'{k}:={json.dumps(v)}' for k, v in parameters.items()]
+        self.transport = create_transport(name, backend=backend, params_files=[params_file],
+                                          parameter_overrides=overrides)
+        try:
+            self.node = node_class(self.transport)
+        except BaseException:
+            self.transport.shutdown()
+            raise
+        self.error: Optional[BaseException] = None
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.transport.ok():
+                self.transport.spin_once(0.25)
+        except BaseException as exc:  # noqa: BLE001 - handed to the demo's loop
+            self.error = VsaCubebotError(f'{self.transport.node_name} (in the demo process) stopped: '
+                                         f'{type(exc).__name__}: {exc}')
+
+    def close(self) -> None:
+        self.transport.shutdown()
+        self._thread.join(timeout=10.0)
+
+
 class _TrialGraph:
     """The drawing graph of the demo: planning nodes once, a simulator and bridge per trial, and an
     in-process recorder writing each trial's bag."""
@@ -359,6 +394,7 @@ class _TrialGraph:
         self.launcher = Launcher([], backend=opts.backend, echo=sys.stderr if opts.verbose else None)
         self.transport = None
         self.writer = None
+        self.markers: Optional[InProcessNode] = None
         self.clock: Dict[str, Any] = {'now': 0.0, 'first_tip': None}
         self.announced: Dict[str, Any] = {}
         lower, upper = load_vsa_config().joint_stiffness_range()  # one value for every joint, as the bridge
@@ -374,10 +410,12 @@ class _TrialGraph:
                                 backend=opts.backend_of('stiffness_optimizer')),
                     NodeProcess('preset_lookup', 'preset_lookup', [self.params_file],
                                 backend=opts.backend_of('preset_lookup'))]
-        if opts.viz:   # the markers, for RViz / Foxglove / render (/robot_description and /tf: the simulator)
-            planners += [NodeProcess('drawing_markers', 'drawing_markers', [self.params_file],
-                                     {'reference_height_mm': opts.reference_height_mm}, backend=opts.backend)]
-        self.launcher.start(nodes=planners)
+
+        def start_markers() -> None:   # the markers, for RViz / Foxglove / render (/tf: the simulator, publish_tf)
+            from ..nodes.drawing_markers import DrawingMarkers   # deferred: only the viz demo needs it
+            self.markers = InProcessNode(DrawingMarkers, 'drawing_markers', self.params_file,
+                                         {'reference_height_mm': opts.reference_height_mm}, opts.backend)
+        self.launcher.start(nodes=planners, while_starting=start_markers if opts.viz else None)
         transport = self.transport = create_transport('demo_recorder', backend=opts.backend)
         transport.create_subscription(msgs.Clock, CLOCK, lambda m: clock.__setitem__(
             'now', m.clock.sec + m.clock.nanosec * 1e-9), QoS.CLOCK_SUB)
@@ -456,7 +494,7 @@ class _TrialGraph:
         deadline = time.monotonic() + max(120.0, 40 * sim_duration)
         while not finished():
             transport.spin_once(0.05)
-            died = launcher.poll()
+            died = launcher.poll() or (self.markers.error if self.markers is not None else None)
             if died is not None:
                 raise died
             if launcher.signal_received:
@@ -491,6 +529,8 @@ class _TrialGraph:
 
     def close(self, completed: bool) -> None:
         """Stop every node and the transport; an unfinished bag is removed (nothing half-written)."""
+        if self.markers is not None:
+            self.markers.close()
         self.launcher.stop()
         if self.transport is not None:
             self.transport.shutdown()
