@@ -93,3 +93,26 @@ def test_discovery_stops_once_every_requested_topic_is_subscribed(pair, tmp_path
         assert rec_side.spin_until(lambda: rec.counts['/qos_probe/later'] == 1 and rec.counts['/qos_probe/first'] == 1,
                                    10)
         rec.close()
+
+
+def test_taps_get_every_recorded_message_of_their_topic(pair, tmp_path):
+    """Recorder taps: the bytes written to the bag are handed on, in order, for the tapped topic only."""
+    pub_side, rec_side = pair
+    tapped = pub_side.create_publisher(m.String, '/qos_probe/tapped', QoS.STREAM)
+    other = pub_side.create_publisher(m.String, '/qos_probe/other', QoS.STREAM)
+    got = []
+    bag = tmp_path / 'tap.mcap'
+    with McapBagWriter(bag) as writer:
+        rec = Recorder(rec_side, writer, ['/qos_probe/tapped', '/qos_probe/other'],
+                       taps={'/qos_probe/tapped': lambda data, info: got.append(data)})
+        assert rec_side.spin_until(lambda: tapped.get_subscription_count() == 1 and other.get_subscription_count() == 1,
+                                   10)
+        for k in range(5):
+            tapped.publish(m.String(data=f't{k}'))
+            other.publish(m.String(data=f'o{k}'))
+        assert rec_side.spin_until(lambda: rec.counts['/qos_probe/tapped'] == 5 and rec.counts['/qos_probe/other'] == 5,
+                                   10)
+        rec.close()
+    from vsa_cubebot_control.bags.reader import BagReader
+    written = [msg.data for msg in BagReader(bag).messages(topics=['/qos_probe/tapped'])]
+    assert got == written and [m.deserialize(m.String, d).data for d in got] == [f't{k}' for k in range(5)]

@@ -56,12 +56,17 @@ class Recorder:
         log: ``log(text)`` for one-line notices (new topic, unknown type).
         fallback_qos: topic -> QoS offered by its publishers, for topics discovery has no
             publisher of yet (default: none; such topics get QoS.STREAM).
+        taps: topic -> ``callback(cdr_bytes, info)``, called with every message of that topic
+            after it is written (the demo feeds its in-process drawing_markers so).
     """
 
     def __init__(self, transport: Any, writer: McapBagWriter, topics: Optional[Sequence[str]] = None,
                  *, discovery_period_s: float = 0.5, log: Optional[Callable[[str], None]] = None,
-                 fallback_qos: Optional[Mapping[str, QoS]] = None, use_sim_time: Optional[bool] = None):
+                 fallback_qos: Optional[Mapping[str, QoS]] = None, use_sim_time: Optional[bool] = None,
+                 taps: Optional[Mapping[str, Callable[[bytes, Any], None]]] = None):
         self.transport = transport
+        self.taps: Dict[str, Callable[[bytes, Any], None]] = {transport.resolve_topic_name(k): v
+                                                               for k, v in (taps or {}).items()}
         self.writer = writer
         self.log = log or (lambda text: None)
         self.fallback_qos: Mapping[str, QoS] = dict(fallback_qos or {})
@@ -121,6 +126,7 @@ class Recorder:
         write = self.writer.write
         counts = self.counts
         counts[topic] = 0
+        tap = self.taps.get(topic)
 
         if self.use_sim_time:
             def on_message(data: bytes, info: Any) -> None:
@@ -129,10 +135,14 @@ class Recorder:
                     self.before_clock += 1
                 write(channel, data, log_ns, info.source_time_ns or info.receive_time_ns)
                 counts[topic] += 1
+                if tap is not None:
+                    tap(data, info)
         else:
             def on_message(data: bytes, info: Any) -> None:
                 write(channel, data, info.receive_time_ns, info.source_time_ns or info.receive_time_ns)
                 counts[topic] += 1
+                if tap is not None:
+                    tap(data, info)
 
         self._subscriptions[topic] = self.transport.create_serialized_subscription(
             ros_type, topic, on_message, sub_qos)

@@ -352,36 +352,42 @@ def start_offline_worker(opts: DemoOptions):
 class InProcessNode:
     """A node of ``nodes/<name>.py`` in this process, on a transport of its own spun by a thread
     (what ``python -m vsa_cubebot_control.nodes.<name> --params-file FILE -p k:=v`` runs, without
-    the process): the demo runs ``drawing_markers`` so, which saves a Python start-up and sends
-    the pen tip, wrench and measurements it reads to one process fewer (both measured in
-    bench/bench_demo.py part 0). A node error at start raises here; ``error`` holds an exception
-    that ended the spinning thread (callback errors are logged by the transport and do not)."""
+    the process): the demo runs ``drawing_markers`` so, which saves a Python start-up, and hands
+    it the pen tip, wrench and measurements its recorder receives anyway (``subscribe_streams=False``,
+    Recorder ``taps``: no second reader and no thread wake-up per 200 Hz message; what this costs
+    is measured in bench/bench_demo.py part 0). Its thread spins the rest (the latched plan, timers).
+    A node error at start raises here; ``error`` holds an exception that ended the spinning thread
+    (callback errors are logged by the transport and do not)."""
 
-    def __init__(self, node_class: Callable[[Any], Any], name: str, params_file: str, parameters: Dict[str, Any],
-                 backend: str) -> None:
+    def __init__(self, node_class: Callable[..., Any], name: str, params_file: str, parameters: Dict[str, Any],
+                 backend: str, **node_kwargs: Any) -> None:
         overrides = [f'{k}:={json.dumps(v)}' for k, v in parameters.items()]
         self.transport = create_transport(name, backend=backend, params_files=[params_file],
                                           parameter_overrides=overrides)
         try:
-            self.node = node_class(self.transport)
+            self.node = node_class(self.transport, **node_kwargs)
         except BaseException:
             self.transport.shutdown()
             raise
         self.error: Optional[BaseException] = None
+        self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
         try:
-            while self.transport.ok():
+            while not self._stop.is_set() and self.transport.ok():
                 self.transport.spin_once(0.25)
         except BaseException as exc:  # noqa: BLE001 - handed to the demo's loop
             self.error = VsaCubebotError(f'{self.transport.node_name} (in the demo process) stopped: '
                                          f'{type(exc).__name__}: {exc}')
 
     def close(self) -> None:
-        self.transport.shutdown()
+        """Stop the thread (woken from its wait), then the transport (not under a spinning thread)."""
+        self._stop.set()
+        self.transport.wake()
         self._thread.join(timeout=10.0)
+        self.transport.shutdown()
 
 
 class _TrialGraph:
@@ -413,8 +419,10 @@ class _TrialGraph:
 
         def start_markers() -> None:   # the markers, for RViz / Foxglove / render (/tf: the simulator, publish_tf)
             from ..nodes.drawing_markers import DrawingMarkers   # deferred: only the viz demo needs it
+            # its 200 Hz inputs come from the recorder's subscriptions (Recorder taps), not from readers of its own
             self.markers = InProcessNode(DrawingMarkers, 'drawing_markers', self.params_file,
-                                         {'reference_height_mm': opts.reference_height_mm}, opts.backend)
+                                         {'reference_height_mm': opts.reference_height_mm}, opts.backend,
+                                         subscribe_streams=False)
         self.launcher.start(nodes=planners, while_starting=start_markers if opts.viz else None)
         transport = self.transport = create_transport('demo_recorder', backend=opts.backend)
         transport.create_subscription(msgs.Clock, CLOCK, lambda m: clock.__setitem__(
@@ -464,7 +472,8 @@ class _TrialGraph:
         lap_writer = _LapWriter(writer, sim_duration)
         recorder = Recorder(transport, lap_writer, topics=list(RECORDED + (VIZ_RECORDED if opts.viz else ())),
                             discovery_period_s=0.05, fallback_qos=CONTRACT_QOS,
-                            use_sim_time=True)  # log times = sim time, as ros2 bag record --use-sim-time
+                            use_sim_time=True,   # log times = sim time, as ros2 bag record --use-sim-time
+                            taps=self.markers.node.stream_handlers() if self.markers is not None else None)
         announced = self.announced
         if not transport.spin_until(lambda: set(announced) <= set(recorder.counts), 10.0):
             raise VsaCubebotError(f'trial {name}: the recorder did not subscribe to '

@@ -93,7 +93,11 @@ FORCE = color(0.85, 0.0, 0.6, 1.0)
 
 
 class DrawingMarkers:
-    def __init__(self, transport: Transport) -> None:
+    """The node. ``subscribe_streams=False`` (the demo, which runs it in its recorder's process):
+    no subscriptions to the three 200 Hz inputs; whoever already receives them hands their CDR
+    bytes to :meth:`stream_handlers` (same handlers, same order per topic)."""
+
+    def __init__(self, transport: Transport, subscribe_streams: bool = True) -> None:
         t = self.t = transport
         files = declare_table(t, [PARAMETERS['arm_config'], PARAMETERS['vsa_config'], PARAMETERS['world_config']])
         cfg = load_design_config(files['arm_config'] or None)
@@ -143,9 +147,14 @@ class DrawingMarkers:
         t.create_subscription(JointTrajectory, STIFFNESS_TRAJECTORY, self._on_stiffness, QoS.PLAN)
         # 200 Hz streams: kept as bytes and read straight from the CDR (the wrench and the
         # measurements only at the live rate), a full decode of each costs ~10x more
-        t.create_serialized_subscription(PointStamped, PEN_TIP, self._on_tip, QoS.TF)  # 100 deep
-        t.create_serialized_subscription(WrenchStamped, CONTACT_WRENCH, self._on_wrench, QoS.STREAM)
-        t.create_serialized_subscription(JointState, MODULE_MEASUREMENTS, self._on_measurements, QoS.STREAM)
+        if subscribe_streams:
+            t.create_serialized_subscription(PointStamped, PEN_TIP, self._on_tip, QoS.TF)  # 100 deep
+            t.create_serialized_subscription(WrenchStamped, CONTACT_WRENCH, self._on_wrench, QoS.STREAM)
+            t.create_serialized_subscription(JointState, MODULE_MEASUREMENTS, self._on_measurements, QoS.STREAM)
+
+    def stream_handlers(self):
+        """{topic: handler(cdr_bytes, info)} of the three 200 Hz inputs (pen tip, wrench, measurements)."""
+        return {PEN_TIP: self._on_tip, CONTACT_WRENCH: self._on_wrench, MODULE_MEASUREMENTS: self._on_measurements}
 
     # ---- plan (latched scene)
     def _on_path(self, msg: Path) -> None:
