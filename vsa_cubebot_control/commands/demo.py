@@ -1,7 +1,9 @@
 """``vsa-cubebot demo`` (= ``make demo``): seed 000's three drawing trials through the whole node graph.
 
-What runs (every node its own process, all on one transport: ``--transport``, else
-``$VSA_CUBEBOT_TRANSPORT``, else ``auto`` = rclpy where it imports, the embedded ``dds`` elsewhere):
+What runs (every node its own process but ``drawing_markers``, which runs in the demo's process
+beside the recorder; all on one transport: ``--transport``, else ``$VSA_CUBEBOT_TRANSPORT``, else
+``auto`` = rclpy where it imports, the embedded ``dds`` elsewhere; ``/robot_description`` and
+``/tf`` come from ``vsa_cube_sim``'s ``publish_tf``, not from a ``state_publisher``):
 
 1. ``trajectory_planner``, ``stiffness_optimizer`` and ``preset_lookup`` once (the plan is latched);
 2. per trial, a fresh ``vsa_cube_sim`` (lockstep, publishing ``/clock``) and ``module_bridge``
@@ -58,4 +60,5 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..experiments.graph_demo import run_demo
-    return run_demo(args)
+    from ..nodes.drawing_markers import DrawingMarkers   # run in the demo's process (experiments/ import no nodes/)
+    return run_demo(args, markers_node=DrawingMarkers)

@@ -394,8 +394,11 @@ class _TrialGraph:
     """The drawing graph of the demo: planning nodes once, a simulator and bridge per trial, and an
     in-process recorder writing each trial's bag."""
 
-    def __init__(self, opts: DemoOptions, progress: 'Progress') -> None:
-        self.opts, self.progress = opts, progress
+    def __init__(self, opts: DemoOptions, progress: 'Progress', markers_node: Optional[Callable[..., Any]] = None
+                 ) -> None:
+        if opts.viz and markers_node is None:
+            raise ValueError('the viz demo needs the drawing_markers node class (commands/demo.py passes it)')
+        self.opts, self.progress, self.markers_node = opts, progress, markers_node
         self.params_file = str(share_file(PARAMS_FILE))
         self.launcher = Launcher([], backend=opts.backend, echo=sys.stderr if opts.verbose else None)
         self.transport = None
@@ -418,9 +421,8 @@ class _TrialGraph:
                                 backend=opts.backend_of('preset_lookup'))]
 
         def start_markers() -> None:   # the markers, for RViz / Foxglove / render (/tf: the simulator, publish_tf)
-            from ..nodes.drawing_markers import DrawingMarkers   # deferred: only the viz demo needs it
             # its 200 Hz inputs come from the recorder's subscriptions (Recorder taps), not from readers of its own
-            self.markers = InProcessNode(DrawingMarkers, 'drawing_markers', self.params_file,
+            self.markers = InProcessNode(self.markers_node, 'drawing_markers', self.params_file,
                                          {'reference_height_mm': opts.reference_height_mm}, opts.backend,
                                          subscribe_streams=False)
         self.launcher.start(nodes=planners, while_starting=start_markers if opts.viz else None)
@@ -548,10 +550,12 @@ class _TrialGraph:
             Path(self.writer.part_path).unlink(missing_ok=True)
 
 
-def record_trials(opts: DemoOptions, progress: 'Progress') -> List[Dict[str, Any]]:
+def record_trials(opts: DemoOptions, progress: 'Progress', markers_node: Optional[Callable[..., Any]] = None
+                  ) -> List[Dict[str, Any]]:
     """Run the paper's three trials and IV through the node graph; their report entries (from their bags).
+    ``markers_node``: the drawing_markers node class, run in this process (needed with ``opts.viz``).
     Raises KeyboardInterrupt on Ctrl-C / SIGTERM, after stopping every node."""
-    graph = _TrialGraph(opts, progress)
+    graph = _TrialGraph(opts, progress, markers_node)
     restore = graph.launcher.install_signal_handlers()
     completed = False
     try:
@@ -674,8 +678,9 @@ def write_report(opts: DemoOptions, results, sweep_rows, sag_rows, sweep_error, 
     return report, claims, figures, wall
 
 
-def run_demo(args) -> int:
-    """``vsa-cubebot demo``: options -> offline worker -> trials through the graph -> report."""
+def run_demo(args, markers_node: Optional[Callable[..., Any]] = None) -> int:
+    """``vsa-cubebot demo``: options -> offline worker -> trials through the graph -> report
+    (``markers_node``: see :func:`record_trials`; commands/demo.py passes it)."""
     t_start = time.monotonic()
     opts = demo_options(args)
     if opts.domain is None:
@@ -693,7 +698,7 @@ def run_demo(args) -> int:
     progress = Progress(total=1 + 3 * len(opts.trials) + 1)
     proc, queue = start_offline_worker(opts)  # always: the gravity sag table; the sweep when heights are given
     try:
-        results = record_trials(opts, progress)
+        results = record_trials(opts, progress, markers_node)
     except KeyboardInterrupt:
         proc.terminate()
         print('\ndemo: interrupted', file=sys.stderr)
