@@ -15,7 +15,7 @@ import pytest
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
-from proc_util import make_env, spin_until, stop
+from proc_util import check_decoder_subscription, check_timer_reset, make_env, spin_until, stop
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
 from vsa_cubebot_control.transport.messages import JointState, Parameter, ParameterValue, String, type_hash
 from vsa_cubebot_control.transport.messages import SetParametersResult as SetParametersResultMsg
@@ -529,6 +529,50 @@ def test_node_list_sees_other_processes_and_forgets_them(env):
     # the talker's participant is gone: its nodes leave the list
     assert spin_until([me], lambda: ('talker', '/') not in me.get_node_names_and_namespaces(), 15)
     me.shutdown()
+
+
+def test_own_decoder_subscription_delivers_its_result_and_counts_what_it_raises(capfd):
+    """``create_subscription(..., decode=f)``: the callback gets f(bytes) (here fixed_cdr's JointState
+    arrays); a sample f raises for is dropped, counted in ``malformed_samples`` and logged by topic."""
+    a, b = node('decode_pub'), node('decode_sub')
+    try:
+        check_decoder_subscription(a, b, '/decoded_states', bad_sample=2)
+        err = capfd.readouterr().err
+        assert 'malformed sample' in err and '/decoded_states' in err and 'not the layout we expect' in err
+    finally:
+        a.shutdown(), b.shutdown()
+
+
+def test_timer_reset_restarts_the_period_and_reactivates():
+    """A watchdog re-armed by every arrival (reset each ~10 ms, period 200 ms) never fires; once the
+    arrivals stop it fires one period later; reset re-activates a cancelled timer (as rclpy)."""
+    tr = node('reset_node')
+    try:
+        timer, ticks = check_timer_reset(tr)
+        timer.cancel()
+        n = len(ticks)
+        spin_until([tr], lambda: False, 0.3)
+        assert len(ticks) == n
+        timer.reset()
+        assert spin_until([tr], lambda: len(ticks) > n, 2)
+    finally:
+        tr.shutdown()
+
+
+def test_topic_readers_are_dispatched_before_service_readers():
+    """A node's parameter services are created first; its streams (the 1 kHz joint states) still
+    come first in each wake-up's dispatch."""
+    tr = node('order_node')
+    try:
+        tr.create_subscription(String, '/first_topic', lambda m: None, QoS.STREAM)
+        tr.create_service('rosbag2_interfaces/srv/Pause', '~/pause_for_order', lambda req: None)
+        tr.create_subscription(String, '/second_topic', lambda m: None, QoS.STREAM)
+        kinds = [s.serves_requests for s in tr._subs]
+        topics = [s.topic for s in tr._subs if not s.serves_requests]
+        assert kinds == sorted(kinds) and kinds.count(True) >= 7     # 6 parameter services + ours
+        assert topics == ['/first_topic', '/second_topic']
+    finally:
+        tr.shutdown()
 
 
 def test_discovered_writers_follow_writers_that_come_go_and_change():

@@ -119,6 +119,7 @@ class ServoStatus:
     self_motion: Optional[SelfMotionStatus] = None
     time: float = float('nan')
     joint_limits: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # per joint, inside the margin
+    null_space_dropped: bool = False  # the null-space term was dropped this cycle (J near a singularity)
 
 
 class JointStateMapper:
@@ -177,8 +178,8 @@ class CartesianStiffnessServo:
         ``torque_limit`` None: the URDF effort limits; ``fallback_damping`` None: the joint damping;
         ``effort_cap``: cap torque limits at the URDF effort limits (the node's
         ``cap_torque_at_effort_limit``; off here, so that experiments may use wider limits);
-        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), which runs
-        while the command filter, null-space stiffness and joint-limit avoidance are off."""
+        ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), command filter,
+        null-space stiffness and joint-limit avoidance included."""
         n = robot.nv
         self.robot = robot
         self.n = n
@@ -192,6 +193,8 @@ class CartesianStiffnessServo:
         #: null-space stiffness toward a rest posture and joint-limit avoidance (off by default)
         self.null_space = NullSpaceStiffness(n)
         self.joint_limits = JointLimitAvoidance(robot)
+        #: cycles whose null-space term was dropped (J near a singularity, see null_space.py)
+        self.null_space_drops = 0
         #: torque limits capped at these (the URDF effort limits with ``effort_cap``, else inf)
         self.effort_cap = np.full(n, np.inf)
         self.torque_limit_capped = np.zeros(n, bool)
@@ -224,11 +227,14 @@ class CartesianStiffnessServo:
         self._target_version = 0
         self._ik_version = -1
         self._q_d: Optional[np.ndarray] = None
+        self._ik_kin: Optional[Kinematics] = None       # law (2)'s IK scratch (made once per robot model)
         # activation (lifecycle): held = gravity + joint damping; the ramp scales the stiffness terms
         self.active = True
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', _DEFAULT('activation_ramp_s'))
         self._ramp: Optional[StiffnessRamp] = None
         self._stiffness_scale = 1.0
+        self.deactivation_ramp_s = PARAMETERS.check('deactivation_ramp_s', _DEFAULT('deactivation_ramp_s'))
+        self._release: Optional[StiffnessRamp] = None   # deactivating: the torque ramps into the hold
         # cycle buffers
         self._e = np.zeros(6)
         self._cycle = Cycle(q=np.zeros(n), qdot=np.zeros(n), kin=self.kin, J=self.kin.J, e=self._e)
@@ -346,13 +352,30 @@ class CartesianStiffnessServo:
         """Time (s, >= 0) over which :meth:`activate` ramps the stiffness from 0 to the commanded one."""
         self.activation_ramp_s = PARAMETERS.check('activation_ramp_s', seconds)
 
+    def set_deactivation_ramp(self, seconds) -> None:
+        """Time (s, >= 0; 0 = at once) over which :meth:`deactivate` ramps the torque into the hold."""
+        self.deactivation_ramp_s = PARAMETERS.check('deactivation_ramp_s', seconds)
+
     # ---------------------------------------------------------------- activation (managed node)
     def hold(self) -> None:
         """Stop servoing: every step commands gravity compensation + joint damping (the fallback
         torque, ``status.mode == 'inactive'``) until :meth:`activate`."""
         self.active = False
-        self._ramp = None
+        self._ramp = self._release = None
         self._stiffness_scale = 1.0
+
+    def deactivate(self, ramp_s=None) -> None:
+        """Lifecycle deactivate: :meth:`hold`, reached through a torque ramp. Over ``ramp_s`` (s; None:
+        ``deactivation_ramp_s``; 0: at once) each command is (1 - s) x the law's torque + s x the hold
+        torque (gravity compensation + joint damping), s the smoothstep of :mod:`.activation` from 0 at
+        the next step to 1, where the servo holds: neither the torque nor its rate jumps. While it
+        ramps, ``status.mode`` is 'servo' and ``status.reason`` says 'deactivating'."""
+        seconds = self.deactivation_ramp_s if ramp_s is None else PARAMETERS.check('deactivation_ramp_s', ramp_s)
+        if seconds == 0.0 or not self.active or self._last_raw is None:
+            self.hold()
+            return
+        self._ramp = None                      # (an activation ramp stops where it is)
+        self._release = StiffnessRamp(seconds)
 
     def activate(self) -> None:
         """Servo again: the target becomes the pose (and elbow angle, unless set explicitly) of the
@@ -365,6 +388,7 @@ class CartesianStiffnessServo:
             self.elbow_target = None
         self._ramp = StiffnessRamp(self.activation_ramp_s) if self.activation_ramp_s > 0 else None
         self._stiffness_scale = 0.0 if self._ramp is not None else 1.0
+        self._release = None
         self.active = True
 
     @property
@@ -565,6 +589,7 @@ class CartesianStiffnessServo:
             'max_rotation_error': lambda v: self.set_max_cartesian_error(self.max_translation_error, v),
             'stale_timeout': self.set_stale_timeout, 'damping_update_cycles': self.set_damping_update_cycles,
             'max_future_stamp': self.set_max_future_stamp, 'activation_ramp_s': self.set_activation_ramp,
+            'deactivation_ramp_s': self.set_deactivation_ramp,
             'position_margin': lambda v: self.set_state_limits(v, self.velocity_factor),
             'velocity_factor': lambda v: self.set_state_limits(self.position_margin, v),
             'target_time_constant': lambda v: self.set_target_filter(time_constant=v),
@@ -607,10 +632,9 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if (self._compiled is not None and not self._python_features() and self.active
-                and self._ramp is None and self.p_d is not None):
-            # (held, ramping the stiffness at activation, or a filter / null-space / joint-limit
-            # feature on: the Python path below, which has them all)
+        if (self._compiled is not None and self.active and self._ramp is None and self._release is None
+                and self.p_d is not None):
+            # (held, ramping the stiffness at activation or the torque at deactivation: the Python path below)
             tau = self._compiled.step(q, qdot, t, state_time, received_time)
             if tau is not None:
                 return tau
@@ -659,14 +683,19 @@ class CartesianStiffnessServo:
             self._switch_pending = self._last_raw is not None   # re-enter the law without a jump
         else:
             status.mode, status.reason = 'servo', ''
+            if self._release is not None:
+                raw = self._release_step(raw, q, qdot, t)
         return self._limit(raw, t)
 
-    def _python_features(self) -> bool:
-        """A feature the compiled cycle does not cover is on: the command filter, null-space stiffness or
-        joint-limit avoidance (their cycles run in Python, fast or reference path)."""
-        f = self.command_filter
-        return (self.null_space.active or self.joint_limits.active or f.filters_target or f.filters_stiffness
-                or f.p_c is not None or f.K_c is not None)
+    def _release_step(self, raw: np.ndarray, q: np.ndarray, qdot: np.ndarray, t: float) -> np.ndarray:
+        """One cycle of :meth:`deactivate`'s ramp: (1 - s) law + s hold (a new array); holds at the end."""
+        s = self._release.scale(t)
+        law = raw.copy()                        # (_fallback reuses the buffer the reference path returns)
+        out = (1.0 - s) * law + s * self._fallback(q, qdot)
+        self.status.reason = f'deactivating: the torque ramps into the gravity + damping hold (s = {s:.3f})'
+        if self._release.done(t):
+            self.hold()
+        return out
 
     def _prepare_cycle(self, q: np.ndarray, qdot: np.ndarray, t: float):
         """The part of a cycle both paths share: kinematics, the clamped pose error, the Jacobian
@@ -717,7 +746,9 @@ class CartesianStiffnessServo:
             if self._ik_version != self._target_version:
                 self._ik_version = self._target_version      # one attempt per target, not per cycle
                 self._q_d = None
-                self._q_d = solve_ik(self.robot.kinematics(), self.p_d, self.R_d, q)
+                if self._ik_kin is None or self._ik_kin.robot is not self.robot:
+                    self._ik_kin = self.robot.kinematics()   # (~130 us to make: not once per target)
+                self._q_d = solve_ik(self._ik_kin, self.p_d, self.R_d, q)
             if self._q_d is None:
                 raise UnreachableError('no inverse-kinematics solution for the target (law 2)')
             cycle.q_d = self._q_d if scale == 1.0 else q + scale * (self._q_d - q)
@@ -735,9 +766,16 @@ class CartesianStiffnessServo:
     def _add_posture(self, out: np.ndarray, cycle: Cycle, fast: bool) -> None:
         """Add the null-space stiffness and the joint-limit torques (when on) to ``out`` in place."""
         ns, jl = self.null_space, self.joint_limits
+        dropped = False
         if ns.active:
             torque = ns.torque_fast if fast else ns.torque
-            out += torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+            tau = torque(cycle.q, cycle.qdot, self.kin.J, self.kin.M)
+            if tau is None:                            # J near a singularity: this cycle without the term
+                dropped = True
+                self.null_space_drops += 1
+            else:
+                out += tau
+        self.status.null_space_dropped = dropped
         if jl.active:
             tau = jl.torque(cycle.q, cycle.qdot)
             if tau is not None:
