@@ -12,8 +12,13 @@ that do not already call ``computeAllTerms``) and joint-limit avoidance; the URD
 the torque limits. The same numbers as the pure-Python fast path and the reference path
 (``test/test_servo_fast_path.py``, ``test/test_servo_null_space.py``, 1e-12).
 
+Law (2) in a filtered target transition (a new IK target every cycle) runs here too: the target's
+step (``pose_step``, the C of ``CommandFilter.peek_pose``), then its IK from the last q_d
+(``servo.target_ik``, the C loop ``ik_solve``), then the cycle with that q_d; the step is
+committed only if the cycle ran.
+
 Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
-no elbow target yet), a new IK target (law 2, also every cycle of a filtered target transition), a
+no elbow target yet), a new unfiltered IK target (law 2), an IK that does not converge, a
 non-finite, non-physical or stale state, a rotation error near pi, an unhealthy elbow
 parameterisation, a failing law, a non-finite torque.
 The kernel only returns a code for those before it changes any state. In compiled mode every
@@ -32,7 +37,7 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
-from ..errors import InputError
+from ..errors import InputError, UnreachableError
 from .laws import NULL_MODE_OMEGA2
 
 try:
@@ -113,6 +118,7 @@ class CompiledCycle:
         self._tau, self._raw = np.zeros(n), np.zeros(n)
         self._last_q, self._last_raw = np.zeros(n), np.zeros(n)
         self._p, self._R = np.zeros(3), np.eye(3)
+        self._pd, self._Rd = np.empty(3), np.empty((3, 3))   # law (2)'s next filtered target (kernel.pose_step)
         self._elbow_out = np.zeros(3)
         self._B = np.zeros((n, n))
         zero3 = np.zeros(3)
@@ -162,11 +168,29 @@ class CompiledCycle:
         code = LAW_CODES[law.name]
         f, ns, jl = s.command_filter, s.null_space, s.joint_limits
         pose_pending, stiffness_pending = f.p_c is not None, f.K_c is not None
-        q_d = None
+        q_d = p_d = R_d = None
         if code == 2:
-            if s._ik_version != s._target_version or s._q_d is None or pose_pending:
+            if pose_pending:                    # law (2) in a target transition: this cycle's target and its IK
+                seed = s.ik_seed()              # (as servo._prepare_cycle; the kernel then has no target path)
+                p_d, R_d = self._pd, self._Rd   # CommandFilter.peek_pose in C
+                s_p, s_R = _servo_kernel.pose_step(f.pose_path(s.p_d, s.R_d), f.time_step(t), f.target_time_constant,
+                                                   f.target_velocity_limit, f.target_angular_velocity_limit,
+                                                   f.p_c, f.R_c, p_d, R_d)
+                if s_p == 1.0 and s_R == 1.0:   # arrived: the command itself
+                    p_d, R_d = f.p_c, f.R_c
+                else:                           # (new arrays: the applied target is never edited in place)
+                    self._pd, self._Rd = np.empty(3), np.empty((3, 3))
+                try:
+                    q_d = s.target_ik(p_d, R_d, q, seed)
+                except UnreachableError:
+                    return None
+                pose_pending = False
+            elif s._ik_version != s._target_version or s._q_d is None:
                 return None
-            q_d = s._q_d
+            else:
+                q_d = s._q_d
+        if p_d is None:
+            p_d, R_d = s.p_d, s.R_d
         model, data = self._model, self._data
         if law.needs_inertia or law.needs_nle:
             pin.computeAllTerms(model, data, q, qdot)
@@ -204,7 +228,7 @@ class CompiledCycle:
         g, lim, kin = s.gains, s.limits, s.kin
         target = s.elbow_target
         r = self._k.cycle(code, q, qdot, t, g.Kp, g.kv, g.operational_damping, g.cartesian_damping, lim.torque,
-                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, s.p_d, s.R_d,
+                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, p_d, R_d,
                           s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
                           g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
                           0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features)
@@ -212,6 +236,12 @@ class CompiledCycle:
             return None
         clamped, sat, rate, jl_mask, flags = r
         f.last_cycle_time = t                   # (CommandFilter.elapsed: the cycle ran)
+        if p_d is not s.p_d:                    # law (2)'s target step (above): commit it with its q_d
+            f.commit_pose(s_p, s_R)
+            s.p_d, s.R_d = p_d, R_d
+            s._target_version += 1
+            s._ik_version, s._q_d = s._target_version, q_d
+            s._ik_seed = None if seed is None else (s._target_version, seed)
         st = s.status
         if features is not None:
             if pose_pending:                    # the applied target moved (or arrived)
@@ -272,6 +302,26 @@ class CompiledCycle:
         return self._tau.copy()
 
     limit = _limit
+
+
+def ik_loop(kin):
+    """The C loop of ``ik.solve_ik`` for the scratch ``kin`` (``_servo_kernel.ik_solve`` and the live
+    views of kin's data it reads, made once per scratch), or None: extension not built (or
+    ``VSA_CUBEBOT_KERNEL=python``), or a model the kernel does not cover (see :meth:`CompiledCycle.applicable`)."""
+    views = getattr(kin, '_ik_views', None)
+    if views is None:
+        robot, data = kin.robot, kin.data
+        model = robot.model
+        if not wanted('auto') or not _is_chain(model) or robot.nv > 7:
+            views = False
+        else:
+            frame = model.frames[robot.tip_frame_id]
+            par = _parent_joint(frame)
+            placement = frame.placement
+            views = (data.J, data.oMi[par].rotation, data.oMi[par].translation, np.array(placement.rotation),
+                     np.array(placement.translation), par)
+        kin._ik_views = views
+    return (_servo_kernel.ik_solve, views) if views else None
 
 
 def compiled_cycle(servo, kernel: str, friction_terms) -> Optional[CompiledCycle]:
