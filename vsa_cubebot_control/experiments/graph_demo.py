@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from ..analysis.bag_analysis import analyze_bag, drawing_series
 from ..bags.recorder import Recorder
@@ -48,7 +48,8 @@ MAX_REFERENCE_HEIGHT_MM = 50.0  # |reference height| accepted by --reference-hei
 RECORDED = (CLOCK, DESIRED_PATH, EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY,
             PRESET_TRAJECTORY, MODULE_COMMAND, MODULE_MEASUREMENTS, JOINT_STATES,
             PEN_TIP, CONTACT_WRENCH, IN_CONTACT, DIAGNOSTICS)
-#: What RViz / Foxglove / `vsa-cubebot render` draw (state_publisher, drawing_markers; --no-viz leaves them out).
+#: What RViz / Foxglove / `vsa-cubebot render` draw (vsa_cube_sim's publish_tf, drawing_markers; --no-viz leaves
+#: them out).
 VIZ_RECORDED = (ROBOT_DESCRIPTION, TF, TF_STATIC, DRAWING_SCENE, DRAWING_LIVE,
                 TRACKING_ERROR)
 VIZ_STREAMS = ((TF, 'TFMessage', 'TF'), (DRAWING_LIVE, 'MarkerArray', 'STREAM'),
@@ -249,7 +250,7 @@ class DemoOptions:
     def backend_of(self, node: str) -> str:
         """The transport ``node`` runs on."""
         return dict(self.node_backends).get(node, self.backend)
-    viz: bool = True               # state_publisher + drawing_markers run, /tf and markers recorded
+    viz: bool = True               # vsa_cube_sim publishes /tf, drawing_markers runs; both recorded
     animations: bool = True        # one GIF per trial (needs viz)
     animation_fps: float = 20.0
 
@@ -372,16 +373,61 @@ def start_offline_worker(opts: DemoOptions):
     return proc, queue
 
 
+class InProcessNode:
+    """A node of ``nodes/<name>.py`` in this process, on a transport of its own spun by a thread
+    (what ``python -m vsa_cubebot_control.nodes.<name> --params-file FILE -p k:=v`` runs, without
+    the process): the demo runs ``drawing_markers`` so, which saves a Python start-up, and hands
+    it the pen tip, wrench and measurements its recorder receives anyway (``subscribe_streams=False``,
+    Recorder ``taps``: no second reader and no thread wake-up per 200 Hz message; what this costs
+    is measured in bench/bench_demo.py part 0). Its thread spins the rest (the latched plan, timers).
+    A node error at start raises here; ``error`` holds an exception that ended the spinning thread
+    (callback errors are logged by the transport and do not)."""
+
+    def __init__(self, node_class: Callable[..., Any], name: str, params_file: str, parameters: Dict[str, Any],
+                 backend: str, **node_kwargs: Any) -> None:
+        overrides = [f'{k}:={json.dumps(v)}' for k, v in parameters.items()]
+        self.transport = create_transport(name, backend=backend, params_files=[params_file],
+                                          parameter_overrides=overrides)
+        try:
+            self.node = node_class(self.transport, **node_kwargs)
+        except BaseException:
+            self.transport.shutdown()
+            raise
+        self.error: Optional[BaseException] = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._stop.is_set() and self.transport.ok():
+                self.transport.spin_once(0.25)
+        except BaseException as exc:  # noqa: BLE001 - handed to the demo's loop
+            self.error = VsaCubebotError(f'{self.transport.node_name} (in the demo process) stopped: '
+                                         f'{type(exc).__name__}: {exc}')
+
+    def close(self) -> None:
+        """Stop the thread (woken from its wait), then the transport (not under a spinning thread)."""
+        self._stop.set()
+        self.transport.wake()
+        self._thread.join(timeout=10.0)
+        self.transport.shutdown()
+
+
 class _TrialGraph:
     """The drawing graph of the demo: planning nodes once, a simulator and bridge per trial, and an
     in-process recorder writing each trial's bag."""
 
-    def __init__(self, opts: DemoOptions, progress: 'Progress') -> None:
-        self.opts, self.progress = opts, progress
+    def __init__(self, opts: DemoOptions, progress: 'Progress', markers_node: Optional[Callable[..., Any]] = None
+                 ) -> None:
+        if opts.viz and markers_node is None:
+            raise ValueError('the viz demo needs the drawing_markers node class (commands/demo.py passes it)')
+        self.opts, self.progress, self.markers_node = opts, progress, markers_node
         self.params_file = str(share_file(PARAMS_FILE))
         self.launcher = Launcher([], backend=opts.backend, echo=sys.stderr if opts.verbose else None)
         self.transport = None
         self.writer = None
+        self.markers: Optional[InProcessNode] = None
         self.clock: Dict[str, Any] = {'now': 0.0, 'first_tip': None}
         self.announced: Dict[str, Any] = {}
         lower, upper = load_vsa_config().joint_stiffness_range()  # one value for every joint, as the bridge
@@ -397,12 +443,13 @@ class _TrialGraph:
                                 backend=opts.backend_of('stiffness_optimizer')),
                     NodeProcess('preset_lookup', 'preset_lookup', [self.params_file],
                                 backend=opts.backend_of('preset_lookup'))]
-        if opts.viz:   # /robot_description + /tf and the markers, for RViz / Foxglove / render
-            planners += [NodeProcess('state_publisher', 'state_publisher', [self.params_file],
-                                     {'publish_frequency': 1000.0}, backend=opts.backend),
-                         NodeProcess('drawing_markers', 'drawing_markers', [self.params_file],
-                                     {'reference_height_mm': opts.reference_height_mm}, backend=opts.backend)]
-        self.launcher.start(nodes=planners)
+
+        def start_markers() -> None:   # the markers, for RViz / Foxglove / render (/tf: the simulator, publish_tf)
+            # its 200 Hz inputs come from the recorder's subscriptions (Recorder taps), not from readers of its own
+            self.markers = InProcessNode(self.markers_node, 'drawing_markers', self.params_file,
+                                         {'reference_height_mm': opts.reference_height_mm}, opts.backend,
+                                         subscribe_streams=False)
+        self.launcher.start(nodes=planners, while_starting=start_markers if opts.viz else None)
         transport = self.transport = create_transport('demo_recorder', backend=opts.backend)
         transport.create_subscription(msgs.Clock, CLOCK, lambda m: clock.__setitem__(
             'now', m.clock.sec + m.clock.nanosec * 1e-9), QoS.CLOCK_SUB)
@@ -451,7 +498,8 @@ class _TrialGraph:
         lap_writer = _LapWriter(writer, sim_duration)
         recorder = Recorder(transport, lap_writer, topics=list(RECORDED + (VIZ_RECORDED if opts.viz else ())),
                             discovery_period_s=0.05, fallback_qos=CONTRACT_QOS,
-                            use_sim_time=True)  # log times = sim time, as ros2 bag record --use-sim-time
+                            use_sim_time=True,   # log times = sim time, as ros2 bag record --use-sim-time
+                            taps=self.markers.node.stream_handlers() if self.markers is not None else None)
         announced = self.announced
         if not transport.spin_until(lambda: set(announced) <= set(recorder.counts), 10.0):
             raise VsaCubebotError(f'trial {name}: the recorder did not subscribe to '
@@ -462,7 +510,7 @@ class _TrialGraph:
         clock['now'], clock['first_tip'] = 0.0, None
         self.progress.update(base, f'trial {name}: starting vsa_cube_sim and module_bridge', force=True)
         sim = NodeProcess('vsa_cube_sim', 'vsa_cube_sim', [self.params_file],
-                          {'step_mode': 'lockstep', 'publish_clock': True,
+                          {'step_mode': 'lockstep', 'publish_clock': True, 'publish_tf': opts.viz,
                            'reference_height_mm': opts.reference_height_mm}, backend=opts.backend_of('vsa_cube_sim'))
         bridge = NodeProcess('module_bridge', 'module_bridge', [self.params_file],
                              {'use_sim_time': True, 'fixed_stiffness_nm_per_rad': float(fixed),
@@ -481,7 +529,7 @@ class _TrialGraph:
         deadline = time.monotonic() + max(120.0, 40 * sim_duration)
         while not finished():
             transport.spin_once(0.05)
-            died = launcher.poll()
+            died = launcher.poll() or (self.markers.error if self.markers is not None else None)
             if died is not None:
                 raise died
             if launcher.signal_received:
@@ -516,6 +564,8 @@ class _TrialGraph:
 
     def close(self, completed: bool) -> None:
         """Stop every node and the transport; an unfinished bag is removed (nothing half-written)."""
+        if self.markers is not None:
+            self.markers.close()
         self.launcher.stop()
         if self.transport is not None:
             self.transport.shutdown()
@@ -524,10 +574,12 @@ class _TrialGraph:
             Path(self.writer.part_path).unlink(missing_ok=True)
 
 
-def record_trials(opts: DemoOptions, progress: 'Progress') -> List[Dict[str, Any]]:
+def record_trials(opts: DemoOptions, progress: 'Progress', markers_node: Optional[Callable[..., Any]] = None
+                  ) -> List[Dict[str, Any]]:
     """Run the paper's three trials and IV through the node graph; their report entries (from their bags).
+    ``markers_node``: the drawing_markers node class, run in this process (needed with ``opts.viz``).
     Raises KeyboardInterrupt on Ctrl-C / SIGTERM, after stopping every node."""
-    graph = _TrialGraph(opts, progress)
+    graph = _TrialGraph(opts, progress, markers_node)
     restore = graph.launcher.install_signal_handlers()
     completed = False
     try:
@@ -650,8 +702,9 @@ def write_report(opts: DemoOptions, results, sweep_rows, sag_rows, sweep_error, 
     return report, claims, figures, wall
 
 
-def run_demo(args) -> int:
-    """``vsa-cubebot demo``: options -> offline worker -> trials through the graph -> report."""
+def run_demo(args, markers_node: Optional[Callable[..., Any]] = None) -> int:
+    """``vsa-cubebot demo``: options -> offline worker -> trials through the graph -> report
+    (``markers_node``: see :func:`record_trials`; commands/demo.py passes it)."""
     t_start = time.monotonic()
     opts = demo_options(args)
     if opts.domain is None:
@@ -669,7 +722,7 @@ def run_demo(args) -> int:
     progress = Progress(total=1 + 3 * len(opts.trials) + 1)
     proc, queue = start_offline_worker(opts)  # always: the gravity sag table; the sweep when heights are given
     try:
-        results = record_trials(opts, progress)
+        results = record_trials(opts, progress, markers_node)
     except KeyboardInterrupt:
         proc.terminate()
         print('\ndemo: interrupted', file=sys.stderr)
