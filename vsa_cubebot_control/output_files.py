@@ -40,7 +40,6 @@ def atomic_write_text(path: PathLike, text: str) -> Path:
     return atomic_output(path, write)
 
 
-
 def exclusive_lock(path: PathLike):
     """An open handle on ``path`` holding an exclusive ``flock`` (kept while the handle is open, and
     released when the process ends), or None if another process holds it; OSError if the file

@@ -428,9 +428,7 @@ class _DdsSubscription(Subscription):
                     msg = self._deserialize(data)
                 except Exception as exc:  # noqa: BLE001 - a foreign writer's bad sample must not stop the node
                     self.malformed += 1
-                    self.owner.logger.warning(self.owner.malformed_warning(self.malformed, self.topic, self.msg_type,
-                                                                           exc),
-                                              throttle_duration_sec=5.0, throttle_key=self.topic)
+                    self.owner.warn_malformed(self.malformed, self.topic, self.msg_type, exc)
                     continue
                 if self.with_writer:
                     self.callback(msg, int(info.publication_handle))

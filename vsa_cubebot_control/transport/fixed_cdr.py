@@ -291,16 +291,23 @@ def _read_string(data: bytes, off: int) -> Tuple[str, int]:
     return data[start:end - 1].decode('utf-8'), end - 4     # payload offset after the string
 
 
-def _read_doubles(data: bytes, off: int) -> Tuple[List[float], int]:
+def _doubles_at(data: bytes, off: int) -> Tuple[int, int, int]:
+    """sequence<float64> at payload ``off`` (4-aligned length, 8-aligned values): (count, byte index
+    of the first value in ``data``, payload offset after the sequence); _Malformed if truncated."""
     off += -off & 3
     (n,) = _U32.unpack_from(data, off + 4)
     off += 4
     if n == 0:
-        return [], off
+        return 0, off + 4, off
     off += -off & 7
     if off + 4 + 8 * n > len(data):
         raise _Malformed
-    return list(_f64(n).unpack_from(data, off + 4)), off + 8 * n
+    return n, off + 4, off + 8 * n
+
+
+def _read_doubles(data: bytes, off: int) -> Tuple[List[float], int]:
+    n, start, off = _doubles_at(data, off)
+    return (list(_f64(n).unpack_from(data, start)) if n else []), off
 
 
 def _new(cls: type, **fields: Any) -> Any:
@@ -366,15 +373,8 @@ _NO_VALUES.flags.writeable = False
 
 def _read_array(data: bytes, off: int) -> Tuple[np.ndarray, int]:
     """sequence<float64> at payload ``off`` as a read-only array view of ``data``, new offset."""
-    off += -off & 3
-    (n,) = _U32.unpack_from(data, off + 4)
-    off += 4
-    if n == 0:
-        return _NO_VALUES, off
-    off += -off & 7
-    if off + 4 + 8 * n > len(data):
-        raise _Malformed
-    return np.frombuffer(data, '<f8', n, off + 4), off + 8 * n
+    n, start, off = _doubles_at(data, off)
+    return (np.frombuffer(data, '<f8', n, start) if n else _NO_VALUES), off
 
 
 def decode_joint_state_arrays(data: bytes) -> JointStateArrays:

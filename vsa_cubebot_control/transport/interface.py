@@ -313,11 +313,10 @@ class Transport(abc.ABC):
     def get_topic_names_and_types(self) -> List[TopicInfo]:
         """ROS topics currently announced on the bus (by any process), sorted by name."""
 
-    @staticmethod
-    def malformed_warning(count: int, topic: str, msg_type: type, exc: Exception) -> str:
-        """The (rate-limited) warning of a dropped sample that did not decode."""
-        return (f'dropped {count} malformed sample(s) on {topic} (not a {msgs.ros_type_name(msg_type)}): '
-                f'{type(exc).__name__}: {exc}')
+    def warn_malformed(self, count: int, topic: str, msg_type: type, exc: Exception) -> None:
+        """Log a dropped sample that did not decode (``count`` so far on ``topic``), at most every 5 s per topic."""
+        self.logger.warning(f'dropped {count} malformed sample(s) on {topic} (not a {msgs.ros_type_name(msg_type)}): '
+                            f'{type(exc).__name__}: {exc}', throttle_duration_sec=5.0, throttle_key=topic)
 
     @property
     def malformed_samples(self) -> int:

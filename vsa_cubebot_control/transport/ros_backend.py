@@ -163,8 +163,7 @@ class RosTransport(Transport):
                     value = decode(bytes(data))
                 except Exception as exc:  # noqa: BLE001 - a foreign writer's bad sample must not stop the node
                     self._malformed += 1
-                    self.logger.warning(self.malformed_warning(self._malformed, topic, msg_type, exc),
-                                        throttle_duration_sec=5.0, throttle_key=topic)
+                    self.warn_malformed(self._malformed, topic, msg_type, exc)
                     return
                 callback(value)
             guarded = self._guarded(f'subscription callback of {topic}', decoded)
