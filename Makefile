@@ -15,7 +15,10 @@ $(STAMP): requirements.txt requirements-test.txt setup.py setup.cfg \
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
+# bytecode for the package, its tests and benches (a no-op when current): every node process the
+# tests start imports them, and with PYTHONDONTWRITEBYTECODE set Python would compile them each time
 setup: $(STAMP)
+	@$(PY) -m compileall -q -j 0 vsa_cubebot_control test bench >/dev/null
 
 demo: setup
 	$(VENV)/bin/vsa-cubebot demo

@@ -40,5 +40,19 @@ else
     break
   done
 fi
+# The fixture is unpacked without bytecode, and with PYTHONDONTWRITEBYTECODE set (as here) Python
+# never writes any: every ros2 CLI call and rclpy node then compiled ros2cli, launch and rclpy from
+# source (`ros2 --help`: 0.67 -> 0.44 s CPU once compiled). Compile it once, beside the sources, as an
+# apt install of ROS 2 does; a lock keeps parallel runs from compiling it twice.
+if [ -n "${VSA_ROS2_FIXTURE:-}" ] && [ -d "$VSA_ROS2_FIXTURE/lib" ] && [ ! -f "$VSA_ROS2_FIXTURE/.vsa-bytecode" ]; then
+  fixture_py=$(head -1 "$(command -v ros2)" | sed -n 's|^#!||p')
+  (
+    flock 9
+    [ -f "$VSA_ROS2_FIXTURE/.vsa-bytecode" ] && exit 0
+    echo "== with_ros2: compiling the fixture's Python to bytecode (once)"
+    "${fixture_py:-python3}" -m compileall -q -j 0 "$VSA_ROS2_FIXTURE/lib" >/dev/null 2>&1
+    touch "$VSA_ROS2_FIXTURE/.vsa-bytecode"
+  ) 9>"$VSA_ROS2_FIXTURE/.vsa-bytecode.lock"
+fi
 echo "== ROS 2 for the tests: ${found:-none found (ROS 2 tests will skip)}"
 exec "$@"
