@@ -240,8 +240,12 @@ def build_overlay(workspace: Path) -> dict:
         target = src / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / rel, target)
+    # setup.py install byte-compiles what it installs (as a user's colcon build does), unless
+    # PYTHONDONTWRITEBYTECODE is set, as in this test environment: then every ros2 run / launch
+    # process of the overlay compiled the package from source (~0.2 s CPU each)
+    build_env = {k: v for k, v in os.environ.items() if k != 'PYTHONDONTWRITEBYTECODE'}
     res = subprocess.run([colcon_executable(), 'build', '--packages-select', 'vsa_cubebot_control'],
-                         cwd=workspace, capture_output=True, text=True, timeout=600)
+                         cwd=workspace, capture_output=True, text=True, timeout=600, env=build_env)
     if res.returncode != 0:
         raise AssertionError(f'colcon build failed ({res.returncode}):\n{res.stdout[-3000:]}\n{res.stderr[-3000:]}')
     setup = workspace / 'install' / 'setup.bash'

@@ -8,6 +8,7 @@ reason, where ROS 2 or colcon is absent.
 import os
 import signal
 import subprocess
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from proc_util import REPO, setup_py_nodes
-from ros2_util import DDS_SETUP_LOCK, fresh_domain, overlay_env, requires_ros2
+from ros2_util import DDS_SETUP_LOCK, RclpyObserver, fresh_domain, on_each, overlay_env, requires_ros2
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_ros2]
 
@@ -82,6 +83,8 @@ def test_colcon_installs_executables_config_launch_and_docs(ros2_overlay):
     assert 'Unknown distribution option' not in log, log[-2000:]     # e.g. the removed tests_require
     # colcon compiled the servo's C kernel (setup.py's optional extension) into the installed package
     assert list(root.parent.parent.glob(f'lib/python3*/site-packages/{PKG}/servo/_servo_kernel*.so')), log[-2000:]
+    # and byte-compiled it, as setup.py install does (ros2_util.build_overlay: not under PYTHONDONTWRITEBYTECODE)
+    assert list(root.parent.parent.glob(f'lib/python3*/site-packages/{PKG}/nodes/__pycache__/*.pyc')), log[-2000:]
 
 
 def test_ros2_pkg_executables_lists_every_node(ros2_overlay):
@@ -93,29 +96,89 @@ def test_ros2_pkg_executables_lists_every_node(ros2_overlay):
     assert Path(prefix) == share(ros2_overlay).parent.parent        # the overlay, not the checkout
 
 
-def run_every_node(ros2_overlay):
-    """``ros2 run`` of every node with its installed parameter file; each one is stopped (SIGINT) as soon
-    as ``ros2 node list`` lists it (so that the 1 kHz servo loop does not run on while the slower
-    starters come up); {node: (exit code, output)}."""
+def _node_names(observer):
+    return {name for name, _ns in observer.node.get_node_names_and_namespaces()}
+
+
+class _Started:
+    """A process of :func:`start` whose output a thread reads as it comes (to see when it is up)."""
+
+    def __init__(self, proc):
+        self.proc, self.lines = proc, []
+        self._reader = threading.Thread(target=lambda: self.lines.extend(proc.stdout), daemon=True)
+        self._reader.start()
+
+    def says(self, text):
+        return any(text in line for line in list(self.lines))
+
+    def output(self):
+        self._reader.join(30)
+        return ''.join(self.lines)
+
+
+def _stop_started(started, timeout=30):
+    """SIGINT to each one's process group at once (one each), then wait; {name: (exit code, output)}."""
+    for s in started.values():
+        if s.proc.poll() is None:
+            os.killpg(s.proc.pid, signal.SIGINT)
+    out = {}
+    for name, s in started.items():
+        try:
+            s.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            os.killpg(s.proc.pid, signal.SIGKILL)
+            s.proc.wait()
+            out[name] = (None, f'did not stop on SIGINT: {s.output()[-3000:]}')
+            continue
+        out[name] = (s.proc.returncode, s.output())
+    return out
+
+
+def run_nodes(ros2_overlay, nodes):
+    """``ros2 run`` of each of ``nodes`` with its installed parameter file, on a fresh domain; each one is
+    stopped (SIGINT) as soon as ``ros2 node list`` lists it (so that the loops do not run on while the
+    slower starters come up). ``ros2 node list`` runs when a node not listed yet has logged that it
+    started and an in-process rclpy observer sees it in the graph (each call costs a ros2cli start-up and
+    its 1 s spin: no calls while nothing new is up); {node: (exit code, output)}."""
     env = overlay_env(ros2_overlay, fresh_domain())
     root = share(ros2_overlay)
-    procs = {node: start(env, 'run', PKG, node, '--ros-args', '--params-file', str(root / 'config' / PARAMS[node]))
-             for node in sorted(setup_py_nodes())}
+    procs = {node: _Started(start(env, 'run', PKG, node, '--ros-args', '--params-file',
+                                  str(root / 'config' / PARAMS[node]))) for node in sorted(nodes)}
     results = {}
+    with DDS_SETUP_LOCK:   # (the two groups' observers start side by side, beside the launch's probe)
+        observer = RclpyObserver(int(env['ROS_DOMAIN_ID']), 'ros2_run_observer')
     try:
         deadline = time.monotonic() + 180
         while len(results) < len(procs) and time.monotonic() < deadline:
+            pending = set(procs) - set(results)
+
+            def up():
+                started = {n for n in pending if procs[n].says('started on the')}
+                return bool(started & _node_names(observer)) or any(procs[n].proc.poll() is not None for n in pending)
+            observer.spin_until(up, min(10.0, max(0.0, deadline - time.monotonic())))
             res = ros2_cli(env, 'node', 'list', '--no-daemon', '--spin-time', '1')
             listed = {line.strip() for line in res.stdout.splitlines() if line.strip()}
-            for node, proc in procs.items():
-                if node not in results and f'/{node}' in listed:
-                    assert proc.poll() is None, f'{node} listed but exited {proc.poll()}'
-                    results[node] = stop_group(proc)
+            now = [node for node in sorted(pending) if f'/{node}' in listed and procs[node].says('started on the')]
+            for node in pending:
+                code = procs[node].proc.poll()
+                assert code is None, f'{node} exited {code} before it was stopped: {procs[node].output()[-3000:]}'
+            results.update(_stop_started({node: procs[node] for node in now}))
         assert len(results) == len(procs), f'not in `ros2 node list` after 180 s: {sorted(set(procs) - set(results))}'
     finally:
-        for node, proc in procs.items():
-            if node not in results:
-                results[node] = stop_group(proc)
+        observer.close()
+        results.update(_stop_started({node: s for node, s in procs.items() if node not in results}))
+    return results
+
+
+def run_every_node(ros2_overlay):
+    """:func:`run_nodes` of every node: torque_arm_sim on a domain of its own (on one domain with the
+    servo its 1 kHz joint states would close the servo loop and feed state_publisher's /tf for as long
+    as the slowest node takes to start), the others together on another, side by side."""
+    alone = {'torque_arm_sim'}
+    groups = {'loop': alone, 'rest': setup_py_nodes() - alone}
+    results = {}
+    for got in on_each(groups, lambda nodes: run_nodes(ros2_overlay, nodes)).values():
+        results.update(got)
     return results
 
 
@@ -204,11 +267,16 @@ def launch_servo(ros2_overlay):
 
 @pytest.fixture(scope='module')
 def ran(ros2_overlay):
-    """``ros2 run`` of every node and ``ros2 launch`` of both launch files, side by side (each on its own
-    domain: most of each is waiting for start-up and discovery); {name: future of its result}."""
-    jobs = {'run': run_every_node, 'circle_drawing': launch_circle_drawing, 'servo': launch_servo}
+    """``ros2 launch`` of the servo launch file first, on its own (its 1 kHz servo + sim loop takes more
+    than a core: started beside the other jobs, it ran for as long as their ~20 node processes took to
+    start), then ``ros2 run`` of every node and ``ros2 launch`` of circle_drawing side by side (each on
+    its own domain: most of each is waiting for start-up and discovery); {name: future of its result}."""
+    with ThreadPoolExecutor(1) as pool:
+        servo = pool.submit(launch_servo, ros2_overlay)
+        servo.exception()     # waits (its failure is raised by its test)
+    jobs = {'run': run_every_node, 'circle_drawing': launch_circle_drawing}
     with ThreadPoolExecutor(len(jobs)) as pool:
-        return {name: pool.submit(job, ros2_overlay) for name, job in jobs.items()}
+        return dict({name: pool.submit(job, ros2_overlay) for name, job in jobs.items()}, servo=servo)
 
 
 @pytest.mark.slow
