@@ -190,7 +190,8 @@ class RclpyObserver:
         while time.monotonic() < deadline:
             if predicate():
                 return True
-            self.executor.spin_once(timeout_sec=0.05)
+            # (never past the deadline: a 10 ms spin_until took up to 50 ms)
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, deadline - time.monotonic())))
         return predicate()
 
     def call(self, srv_type, name: str, request, timeout: float = 60.0, check=None):

@@ -179,7 +179,7 @@ class LoopProbe:
         from vsa_cubebot_control.transport import QoS, create_transport
         from vsa_cubebot_control.transport.messages import (DiagnosticArray, Float64MultiArray, PoseStamped)
         self.t = create_transport('loop_probe', backend=backend, domain_id=domain)
-        self.poses, self.commands, self.modes = [], [], []
+        self.poses, self.commands, self.modes, self.reasons = [], [], [], []
         self.t.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', self._pose, QoS.STREAM)
         self.t.create_subscription(Float64MultiArray, '/effort_controller/commands',
                                    lambda m: self.commands.append(np.array(m.data)), QoS('reliable', 'volatile',
@@ -193,7 +193,9 @@ class LoopProbe:
     def _diag(self, m):
         for s in m.status:
             if s.name.endswith('cartesian_stiffness_servo'):
-                self.modes.append({kv.key: kv.value for kv in s.values}.get('mode'))
+                values = {kv.key: kv.value for kv in s.values}
+                self.modes.append(values.get('mode'))
+                self.reasons.append(values.get('reason', s.message))
 
     def spin(self, seconds):
         self.t.spin_until(lambda: False, seconds)
@@ -210,26 +212,19 @@ class LoopProbe:
 SPLITS = [('ros', 'ros'), ('ros', 'dds'), ('dds', 'ros')]
 
 
-@pytest.fixture(scope='module')
+@pytest.fixture
 def loop_starter():
-    """Starts a split's sim and servo processes on a fresh domain on demand, and the next split's
-    at the same time, so that its start-up (imports, discovery) overlaps the test before it."""
-    started = {}
+    """Starts a split's sim and servo processes on a fresh domain (one split at a time: a split started
+    ahead, to hide its start-up, ran its 1 kHz sim loop beside the test before it, for its whole length,
+    two loops on a 2-core machine); kills what the test did not stop."""
+    started = []
 
     def start(split):
-        if split not in started:
-            domain = fresh_domain()
-            started[split] = (domain, spawn(SIM, split[1], domain), spawn(SERVO, split[0], domain))
-        return started[split]
-
-    def get(split):
-        got = start(split)
-        following = SPLITS[SPLITS.index(split) + 1:]
-        if following:
-            start(following[0])
-        return got
-    yield get
-    for _domain_, sim, servo in started.values():   # a test stops its own; these are the ones it did not
+        domain = fresh_domain()
+        started.append((domain, spawn(SIM, split[1], domain), spawn(SERVO, split[0], domain)))
+        return started[-1]
+    yield start
+    for _domain_, sim, servo in started:   # a test stops its own; these are the ones it did not
         for p in (servo, sim):
             if p.poll() is None:
                 p.kill()
@@ -263,7 +258,8 @@ def test_servo_loop_closes(loop_starter, servo_backend, sim_backend):
         assert np.all(np.isfinite(taus)) and np.all(np.abs(taus) <= LIMIT + 1e-9)
         # the servo's own report: servo mode (on a loaded 2-core machine an rclpy loop stalls past the 0.5 s
         # stale timeout now and then, and the servo reports fallback until the next joint state: wait for it)
-        assert probe.t.spin_until(lambda: probe.modes and probe.modes[-1] == 'servo', 20), probe.modes[-5:]
+        assert probe.t.spin_until(lambda: probe.modes and probe.modes[-1] == 'servo', 20), (
+            probe.modes[-5:], probe.reasons[-3:])
     finally:
         probe.t.shutdown()
         results = []
