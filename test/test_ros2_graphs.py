@@ -56,7 +56,7 @@ def run_demo(out, transport, *extra, timeout=800):
     return json.loads((out / 'report.json').read_text())
 
 
-#: the demos of this module, all started at once (each on its own random domain): the all-dds
+#: the demos of this module (each on its own random domain): the all-dds
 #: reference, the all-rclpy run and the two mixed splits (the optimised trial only, without the
 #: visualisation nodes, which run on --transport's backend and draw nothing)
 DEMOS = {'dds': ('dds',), 'ros': ('ros',),
@@ -66,11 +66,19 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
                               *[a for node in EXECUTION for a in ('--node-transport', f'{node}=ros')])}
 
 
+#: demos run at once: with all four (~16 node processes) on 2 cores, a node stalled now and then past
+#: vsa_cube_sim's lockstep_timeout_s (0.5 s), the sim stepped without the bridge's command, and that
+#: trial's numbers moved out of the run-to-run spread (optimal: MSE 2.602 vs 2.582 mm^2); two at a time
+#: take about as long (the demos are CPU-bound)
+DEMOS_AT_ONCE = 2
+
+
 @pytest.fixture(scope='module')
 def demos(tmp_path_factory):
-    """{name: report or the exception of that run} of every demo in DEMOS, run side by side."""
+    """{name: report or the exception of that run} of every demo in DEMOS, DEMOS_AT_ONCE at a time
+    (the two full ones first, then the one-trial mixed splits)."""
     from concurrent.futures import ThreadPoolExecutor
-    with ThreadPoolExecutor(len(DEMOS)) as pool:
+    with ThreadPoolExecutor(DEMOS_AT_ONCE) as pool:
         futures = {name: pool.submit(run_demo, tmp_path_factory.mktemp(f'demo_{name}') / 'out', *args)
                    for name, args in DEMOS.items()}
     out = {}
@@ -124,7 +132,7 @@ def assert_viz_recorded(report):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1800)   # four demos side by side; rclpy processes start slowly on a loaded 2-core machine
+@pytest.mark.timeout(1800)   # four demos, two at a time; rclpy processes start slowly on a loaded 2-core machine
 def test_demo_on_rclpy_gives_the_dds_demos_report(demos):
     ros, dds_demo = _demo(demos, 'ros'), _demo(demos, 'dds')
     assert set(ros['node_transports'].values()) == {'ros'} and ros['transport'] == 'ros'
