@@ -267,16 +267,13 @@ def launch_servo(ros2_overlay):
 
 @pytest.fixture(scope='module')
 def ran(ros2_overlay):
-    """``ros2 launch`` of the servo launch file first, on its own (its 1 kHz servo + sim loop takes more
-    than a core: started beside the other jobs, it ran for as long as their ~20 node processes took to
-    start), then ``ros2 run`` of every node and ``ros2 launch`` of circle_drawing side by side (each on
-    its own domain: most of each is waiting for start-up and discovery); {name: future of its result}."""
-    with ThreadPoolExecutor(1) as pool:
-        servo = pool.submit(launch_servo, ros2_overlay)
-        servo.exception()     # waits (its failure is raised by its test)
-    jobs = {'run': run_every_node, 'circle_drawing': launch_circle_drawing}
+    """``ros2 run`` of every node and ``ros2 launch`` of both launch files, side by side (each on its own
+    domain: most of each is waiting for start-up and discovery); {name: future of its result}. (The servo
+    launch on its own first, so that its 1 kHz loop would not run while the others start, measured no
+    less CPU in all and ~7 s more wall.)"""
+    jobs = {'run': run_every_node, 'circle_drawing': launch_circle_drawing, 'servo': launch_servo}
     with ThreadPoolExecutor(len(jobs)) as pool:
-        return dict({name: pool.submit(job, ros2_overlay) for name, job in jobs.items()}, servo=servo)
+        return {name: pool.submit(job, ros2_overlay) for name, job in jobs.items()}
 
 
 @pytest.mark.slow
