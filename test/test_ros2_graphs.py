@@ -66,10 +66,11 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
                               *[a for node in EXECUTION for a in ('--node-transport', f'{node}=ros')])}
 
 
-#: demos run at once: with all four (~16 node processes) on 2 cores, a node stalled now and then past
-#: vsa_cube_sim's lockstep_timeout_s (0.5 s), the sim stepped without the bridge's command, and that
-#: trial's numbers moved out of the run-to-run spread (optimal: MSE 2.602 vs 2.582 mm^2); two at a time
-#: take about as long (the demos are CPU-bound)
+#: demos run at once: all four (~16 node processes on 2 cores) put the rclpy demo's numbers out of the
+#: run-to-run spread in 2 of 4 runs on a loaded machine (optimal: MSE 2.602 vs 2.582 mm^2), two at a
+#: time in 1 of 5 (drawing_error: 1.606 vs 1.580), in about the same wall time (the demos are CPU-bound).
+#: Likely cause: a node stalled past vsa_cube_sim's lockstep_timeout_s (0.5 s), which steps the sim
+#: without the bridge's command and does not report it
 DEMOS_AT_ONCE = 2
 
 
