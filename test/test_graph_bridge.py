@@ -216,6 +216,33 @@ def test_sim_rejects_bad_commands(env, probe):
     assert code == 0 and 'Traceback' not in err, err[-2000:]
 
 
+def test_lockstep_sim_counts_and_reports_the_steps_it_takes_without_a_command(env, probe):
+    """Lockstep: one step per command; once commands stop, a step every lockstep_timeout_s, each
+    counted in the diagnostics (timeout_steps) and logged, so a trial that lost the lockstep shows it."""
+    sim = spawn_node(env, 'vsa_cube_sim', 'step_mode:=lockstep', 'lockstep_timeout_s:=0.2')
+    try:
+        probe.listen(JointState, '/vsa_cube_sim/measurements', QoS.STREAM)
+        probe.listen_diagnostics()
+        pub = probe.t.create_publisher(JointTrajectory, CMD, QoS.COMMAND)
+        good = trajectory_msg(NAMES, [0.0], [[0.0, 1.2, -1.64, -1.77, 0.5, 0.5, 0.5, 0.5]])
+        assert probe.wait(lambda: pub.get_subscription_count() > 0, 20)
+
+        def timeout_steps():
+            s = probe.last_diag('vsa_cube_sim: simulation')
+            values = {kv.key: kv.value for kv in s.values} if s is not None else {}
+            return int(values['timeout_steps']) if 'timeout_steps' in values else None
+        for _ in range(5):          # commands every 50 ms, within the timeout: no step without one
+            pub.publish(good)
+            probe.wait(lambda: False, 0.05)
+        assert probe.wait(lambda: timeout_steps() is not None, 20)
+        assert probe.wait(lambda: (timeout_steps() or 0) >= 3, 20)   # then it steps alone, and counts
+        assert sim.poll() is None
+    finally:
+        code, _, err = stop(sim)
+    assert code == 0 and 'Traceback' not in err, err[-2000:]
+    assert 'lockstep: no command for 0.2 s (lockstep_timeout_s): stepped without one' in err, err[-2000:]
+
+
 @pytest.mark.slow
 def test_bridge_drives_four_emulated_modules_over_a_pty(env, probe):
     from vsa_cubebot_control.vsa import protocol

@@ -43,6 +43,9 @@ from ..topics import (CLOCK, CONTACT_WRENCH, DESIRED_PATH, DIAGNOSTICS, DRAWING_
                       PEN_TIP, PRESET_TRAJECTORY, ROBOT_DESCRIPTION, STIFFNESS_TRAJECTORY, TF, TF_STATIC,
                       TRACKING_ERROR)
 
+#: vsa_cube_sim's lockstep_timeout_s in the demo (s of wall time without a command)
+LOCKSTEP_TIMEOUT_S = 2.0
+
 PARAMS_FILE = 'config/circle_drawing.yaml'  # the drawing graph's parameters
 MAX_REFERENCE_HEIGHT_MM = 50.0  # |reference height| accepted by --reference-height (waviness is 11.7 mm)
 RECORDED = (CLOCK, DESIRED_PATH, EQUILIBRIUM_TRAJECTORY, STIFFNESS_TRAJECTORY,
@@ -510,7 +513,11 @@ class _TrialGraph:
         clock['now'], clock['first_tip'] = 0.0, None
         self.progress.update(base, f'trial {name}: starting vsa_cube_sim and module_bridge', force=True)
         sim = NodeProcess('vsa_cube_sim', 'vsa_cube_sim', [self.params_file],
+                          # the bridge answers every step; the timeout only keeps a dead bridge from freezing
+                          # the sim: 2 s, not the config's 0.5 s, so a node stalled on a loaded machine does not
+                          # make the sim step without a command (the trial would then differ from run to run)
                           {'step_mode': 'lockstep', 'publish_clock': True, 'publish_tf': opts.viz,
+                           'lockstep_timeout_s': LOCKSTEP_TIMEOUT_S,
                            'reference_height_mm': opts.reference_height_mm}, backend=opts.backend_of('vsa_cube_sim'))
         bridge = NodeProcess('module_bridge', 'module_bridge', [self.params_file],
                              {'use_sim_time': True, 'fixed_stiffness_nm_per_rad': float(fixed),

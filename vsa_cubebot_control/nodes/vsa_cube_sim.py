@@ -143,6 +143,7 @@ class VsaCubeSim:
         self.steps = 0
         self.step_wall = 0.0
         self.unconverged = 0
+        self.timeout_steps = 0   # lockstep: steps taken without a command (lockstep_timeout_s ran out)
         self.last_step_wall = time.monotonic()
         self.meas_pub = t.create_publisher(JointState, MODULE_MEASUREMENTS, QoS.STREAM)
         self.tip_pub = t.create_publisher(PointStamped, PEN_TIP, QoS.STREAM)
@@ -221,6 +222,9 @@ class VsaCubeSim:
         if not self.started and self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=time_msg(0)))  # sim time 0 until the first command
         elif self.mode == 'lockstep' and self.started and time.monotonic() - self.last_step_wall > self.lockstep_timeout:
+            self.timeout_steps += 1
+            self.t.logger.warning(f'lockstep: no command for {self.lockstep_timeout:g} s (lockstep_timeout_s): stepped '
+                                  f'without one ({self.timeout_steps} so far)', throttle_duration_sec=1.0)
             self._step()
 
     def _step(self) -> None:
@@ -276,6 +280,7 @@ class VsaCubeSim:
         s = self.sim.state
         values = {'sim_time_s': self.sim.time, 'steps': self.steps, 'step_wall_ms': per_step * 1e3,
                   'core_real_time_factor': rtf, 'unconverged_steps': self.unconverged,
+                  'timeout_steps': self.timeout_steps,
                   'in_contact': bool(s.in_contact), 'normal_force_n': float(s.normal_force),
                   'modules_responding': self.sim.module_responding.astype(int).tolist()}
         level, text = OK, 'running'
