@@ -575,6 +575,45 @@ def test_topic_readers_are_dispatched_before_service_readers():
         tr.shutdown()
 
 
+def test_a_wake_up_takes_only_from_the_readers_that_have_samples():
+    """spin_once dispatches the readers whose condition triggered (dds_waitset_wait names them), in
+    dispatch order; the idle ones (here a dozen service readers and a quiet topic) are not taken
+    from. Every sample still arrives, and a wake() or a new reader attached later is seen."""
+    rx, tx = node('trig_rx'), node('trig_tx')
+    try:
+        got = []
+        rx.create_subscription(String, '/trig_busy', lambda m: got.append(('busy', m.data)), QoS.STREAM)
+        rx.create_subscription(String, '/trig_quiet', lambda m: got.append(('quiet', m.data)), QoS.STREAM)
+        looked = {}
+        for sub in rx._subs:
+            def counted(sub=sub, inner=sub.dispatch):
+                looked[sub.topic] = looked.get(sub.topic, 0) + 1
+                return inner()
+            sub.dispatch = counted
+        pub = tx.create_publisher(String, '/trig_busy', QoS.STREAM)
+        assert spin_until([rx, tx], lambda: pub.get_subscription_count() == 1, 10)
+        looked.clear()
+        for i in range(5):                                           # (within the reader's depth)
+            pub.publish(String(data=str(i)))
+        assert spin_until([rx], lambda: len(got) == 5, 10)
+        assert got == [('busy', str(i)) for i in range(5)]
+        assert set(looked) == {'/trig_busy'}, looked                 # no take on an idle reader
+        assert len(rx._subs) >= 8                                    # 6 parameter services + 2 topics
+        late = []                                                    # attached after the first waits
+        rx.create_subscription(String, '/trig_late', lambda m: late.append(m.data), QoS.STREAM)
+        pub2 = tx.create_publisher(String, '/trig_late', QoS.STREAM)
+        assert spin_until([rx, tx], lambda: pub2.get_subscription_count() == 1, 10)
+        pub2.publish(String(data='late'))
+        assert spin_until([rx], lambda: late == ['late'], 10)
+        rx.wake()                                                    # the guard: returns at once, taken
+        t0 = time.monotonic()
+        rx.spin_once(5.0)
+        rx.spin_once(0.2)                                            # (taken: this one waits its timeout)
+        assert time.monotonic() - t0 < 2.0
+    finally:
+        rx.shutdown(), tx.shutdown()
+
+
 def test_discovered_writers_follow_writers_that_come_go_and_change():
     """get_topic_names_and_types / get_publishers_qos read only unread discovery samples into a
     cache: a writer that is destroyed, re-created with other QoS, or whose process shuts down

@@ -48,6 +48,7 @@ except ImportError as exc:          # not built (no compiler at install time): t
     IMPORT_ERROR = str(exc)
 
 ENV_VAR = 'VSA_CUBEBOT_KERNEL'
+_F8 = np.dtype(np.float64)
 KERNELS = ('auto', 'compiled', 'python')
 #: the kernel's feature flags (F_* in _servo_kernel.c)
 POSE_ARRIVED, STIFFNESS_ARRIVED, NULL_SPACE_DROPPED = 1, 2, 4
@@ -155,8 +156,10 @@ class CompiledCycle:
     def step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
         """The command of an ordinary cycle, or None: the caller runs the Python path (see the module doc)."""
         s = self.servo
+        f8 = _F8                                # (identity first: comparing a dtype with np.float64 converts it)
         if (q.__class__ is not np.ndarray or qdot.__class__ is not np.ndarray or q.shape != self._shape
-                or qdot.shape != self._shape or q.dtype != np.float64 or qdot.dtype != np.float64):
+                or qdot.shape != self._shape or (q.dtype is not f8 and q.dtype != f8)
+                or (qdot.dtype is not f8 and qdot.dtype != f8)):
             return None
         if received_time is not None and not (t - received_time <= s.stale_timeout):
             return None

@@ -36,11 +36,14 @@ pre-serialised publishes and the zero-copy-of-Python take loop use ``cyclonedds.
 cyclonedds without them fails at import with a message naming this module.
 
 Execution: every transport owns a WaitSet with one ReadCondition per reader and a guard
-condition; :meth:`DdsTransport.spin_once` blocks in ``WaitSet.wait`` until data arrives, a timer
-is due or someone wakes it, takes the samples (raw CDR via ``ddspy_take``), and runs the
-callbacks on the calling thread, one at a time.
+condition; :meth:`DdsTransport.spin_once` blocks in ``dds_waitset_wait`` until data arrives, a
+timer is due or someone wakes it, takes the samples (raw CDR via ``ddspy_take``) of the readers
+whose condition triggered (the C call fills in their attach keys; cyclonedds-python's
+``WaitSet.wait`` passes no array, so its ``_waitset_wait`` binding is called with one), and runs
+the callbacks on the calling thread, one at a time, topic readers before service readers.
 """
 
+import ctypes
 import os
 import threading
 import time
@@ -340,6 +343,19 @@ def _alive(sample: Any) -> bool:
     return info is None or info.instance_state == InstanceState.Alive
 
 
+def _attach_key(waitset: Any, entity: Any) -> int:
+    """The attach argument cyclonedds-python gave ``entity`` on ``waitset`` (the address of a
+    per-entity int): what ``dds_waitset_wait`` returns for it when it triggers."""
+    for attached, value in waitset.attached:
+        if attached is entity:
+            return ctypes.addressof(value)
+    raise InputError('waitset entity', repr(entity), 'an entity attached to this waitset')
+
+
+def _rank(item: Tuple[int, Any]) -> int:
+    return item[0]
+
+
 def _delete(entity: Any) -> None:
     """Delete a cyclonedds entity now (instead of whenever Python collects it)."""
     if entity is not None:
@@ -403,6 +419,7 @@ class _DdsSubscription(Subscription):
         self._deserialize = decode or DECODERS.get(msg_type, msg_type.deserialize)
         self.malformed = 0  # samples that did not decode (logged, rate-limited, and dropped)
         self.serves_requests = False   # a service's request reader (set by DdsTransport._add_subscription)
+        self.attach_key = 0            # its condition's key on the owner's waitset (set there)
 
     def get_publisher_count(self) -> int:
         return len(self.reader.get_matched_publications()) if self.reader is not None else 0
@@ -525,7 +542,10 @@ class DdsTransport(Transport):
         self._waitset = WaitSet(self._participant.dp)
         self._guard = GuardCondition(self._participant.dp)
         self._waitset.attach(self._guard)
+        self._guard_key = _attach_key(self._waitset, self._guard)
         self._subs: List[_DdsSubscription] = []
+        self._by_key: Dict[int, Tuple[int, '_DdsSubscription']] = {}   # waitset attach key -> (rank, sub)
+        self._triggered = (ctypes.c_void_p * 1)()   # dds_waitset_wait's output: the keys of what triggered
         self._pubs: List[_DdsPublisher] = []
         self._timers: List[_DdsTimer] = []
         self._lock = threading.RLock()
@@ -639,6 +659,8 @@ class DdsTransport(Transport):
             subs = self._subs + [sub]
             self._subs = [s for s in subs if not s.serves_requests] + [s for s in subs if s.serves_requests]
             self._waitset.attach(sub.condition)
+            sub.attach_key = _attach_key(self._waitset, sub.condition)
+            self._index_readers()
         self._participant.add_endpoint(self._key, sub.gid, is_reader=True, announce=announce)
         self._wake()
         return sub
@@ -672,6 +694,7 @@ class DdsTransport(Transport):
             with self._lock:
                 self._subs = [s for s in self._subs if s is not entity]
                 self._waitset.detach(entity.condition)
+                self._index_readers()
             self._participant.remove_endpoint(self._key, entity.gid)
             _delete(entity.condition), _delete(entity.reader)
             entity.reader = entity.condition = None
@@ -756,23 +779,53 @@ class DdsTransport(Transport):
         if guard is not None:
             guard.set(True)
 
+    def _index_readers(self) -> None:
+        """Waitset attach key -> (dispatch rank, reader), and an output array for every attached entity
+        (under ``_lock``, whenever the readers change)."""
+        self._by_key = {sub.attach_key: (rank, sub) for rank, sub in enumerate(self._subs)}
+        self._triggered = (ctypes.c_void_p * (len(self._subs) + 1))()
+
+    def _wait(self, wait_ns: int) -> List['_DdsSubscription']:
+        """Block in the waitset up to ``wait_ns`` (0: just look); the readers whose condition triggered,
+        in dispatch order (topic readers first). Takes the guard condition if it triggered."""
+        out = self._triggered
+        ws = self._waitset
+        count = ws._waitset_wait(ws._ref, out, len(out), wait_ns)   # dds_waitset_wait (cyclonedds' binding)
+        if count < 0:
+            raise InputError('dds_waitset_wait', count, 'DDS return code >= 0')
+        if count > len(out):                # (attached meanwhile: more than the array holds) dispatch all
+            self._guard.take()
+            return list(self._subs)
+        by_key, ready = self._by_key, []
+        for i in range(count):
+            key = out[i]
+            found = by_key.get(key)
+            if found is not None:
+                ready.append(found)
+            elif key == self._guard_key:
+                self._guard.take()
+        if len(ready) > 1:
+            ready.sort(key=_rank)
+        return [sub for _, sub in ready]
+
     def spin_once(self, timeout_s: float = 0.1) -> None:
         with self._spin_lock:
             if self._shutdown.is_set():
                 return
             timers = self._timers
             wait_ns = max(0, int(timeout_s * 1e9))
+            due = None                    # the earliest deadline of the active timers (monotonic ns)
             if timers and not self.use_sim_time:
-                now = time.monotonic_ns()
-                due = min(t.next_ns for t in timers if not t.cancelled) if any(
-                    not t.cancelled for t in timers) else now + wait_ns
-                wait_ns = max(0, min(wait_ns, due - now))
+                for t in timers:
+                    if not t.cancelled and (due is None or t.next_ns < due):
+                        due = t.next_ns
+                if due is not None:
+                    wait_ns = max(0, min(wait_ns, due - time.monotonic_ns()))
             if self._pending_replies:
                 wait_ns = min(wait_ns, _REPLY_RETRY_NS)
-            if wait_ns > 0:
-                self._waitset.wait(wait_ns)
-            self._guard.take()
-            for sub in self._subs:
+            # only the readers that have samples (the waitset says which): a node has a dozen readers
+            # (topics, parameter and lifecycle services), and one look at an empty one costs a take
+            for sub in self._wait(wait_ns):
                 if self._shutdown.is_set():
                     return
                 sub.dispatch()
@@ -780,6 +833,8 @@ class DdsTransport(Transport):
                 self._retry_replies()
             if timers:
                 now = self._timer_now_ns()
+                if due is not None and now < due:   # none due (callbacks only move deadlines later)
+                    return
                 for timer in timers:
                     if timer.cancelled or now < timer.next_ns:
                         continue
