@@ -56,6 +56,20 @@ def test_stamped_feedback_bytes_equal_cyclonedds_and_rosbags(msg):
     assert ours == bytes(TS.serialize_cdr(_rosbags(msg), m.ros_type_name(msg)))
 
 
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(msg=st.one_of(POSES, WRENCHES))
+def test_stamped_feedback_bytes_from_plain_values_equal_the_message_bytes(msg):
+    """stamped_doubles_bytes (the servo's feedback topics, no message built) = cyclonedds' bytes."""
+    h = msg.header
+    if isinstance(msg, m.PoseStamped):
+        p, o = msg.pose.position, msg.pose.orientation
+        values = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+    else:
+        f, t = msg.wrench.force, msg.wrench.torque
+        values = (f.x, f.y, f.z, t.x, t.y, t.z)
+    assert fc.stamped_doubles_bytes(h.stamp.sec, h.stamp.nanosec, h.frame_id, values) == msg.serialize()
+
+
 def _rosbags_joint_state(msg):
     cls = TS.types['sensor_msgs/msg/JointState']
     h = TS.types['std_msgs/msg/Header'](stamp=TS.types['builtin_interfaces/msg/Time'](

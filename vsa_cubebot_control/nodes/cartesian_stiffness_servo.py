@@ -63,18 +63,20 @@ from ..transport import QoS, SetParametersResult, Transport, run_node
 from ..transport.lifecycle import INACTIVE
 from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.parameter_table import declare_table
-from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayLayout, Point,
-                                  Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped)
+from ..transport.messages import DiagnosticArray, Float64MultiArray, JointState, MultiArrayLayout, PoseStamped, WrenchStamped
 from ._diagnostics import ERROR, OK, WARN, single_status_array
 from ._effort_commands import command_dimension, command_label
 from ._realtime import freeze_startup_objects
-from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
-from ._stamps import stamp_ns, time_msg
+from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays, stamped_doubles_bytes
+from ._stamps import stamp_ns
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
 #: Joint-state reader QoS: stream QoS (reliable, volatile) with reader depth 1 (matches any stream writer).
 LATEST = QoS(QoS.STREAM.reliability, QoS.STREAM.durability, QoS.STREAM.history, 1)
+
+#: The commanded wrench while not servoing (N, Nm).
+_NO_WRENCH = (0.0,) * 6
 
 #: Parameters forwarded to ``CartesianStiffnessServo.set_parameter``: every changeable one of the table.
 CORE_PARAMETERS = tuple(PARAMETERS.names(read_only=False))
@@ -376,17 +378,17 @@ class CartesianStiffnessServoNode:
         self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - t0) * 1e6)
 
     def _publish_feedback(self, servoing: bool) -> None:
-        header = Header(stamp=time_msg(self._state_stamp_ns), frame_id=self.reference_frame)
+        """~/current_pose and ~/commanded_wrench (stamped with the joint state's stamp), written as
+        fixed_cdr's bytes of the PoseStamped and WrenchStamped without building the messages."""
+        sec, nanosec = divmod(self._state_stamp_ns, 1_000_000_000)
         p, _ = self.servo.current_pose()
-        qx, qy, qz, qw = self.servo.quaternion('xyzw')
-        self.pose_pub.publish(PoseStamped(header=header, pose=Pose(
-            position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-            orientation=Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)))))
-        w = self.servo.wrench if servoing else np.zeros(6)
+        qx, qy, qz, qw = self.servo.quaternion('xyzw').tolist()
+        x, y, z = p.tolist()
+        self.pose_pub.publish_serialized(stamped_doubles_bytes(sec, nanosec, self.reference_frame,
+                                                               (x, y, z, qx, qy, qz, qw)))
         frame = self.reference_frame if self.servo.error_frame == 'world' else self.tool_frame
-        self.wrench_pub.publish(WrenchStamped(header=Header(stamp=header.stamp, frame_id=frame), wrench=Wrench(
-            force=Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2])),
-            torque=Vector3(x=float(w[3]), y=float(w[4]), z=float(w[5])))))
+        self.wrench_pub.publish_serialized(stamped_doubles_bytes(
+            sec, nanosec, frame, self.servo.wrench.tolist() if servoing else _NO_WRENCH))
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""

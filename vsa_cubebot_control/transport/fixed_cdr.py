@@ -18,7 +18,7 @@ agreement with cyclonedds and rosbags is tested on random messages (test/test_tr
 """
 
 import struct
-from typing import Any, Callable, Dict, List, NamedTuple, Optional, Tuple
+from typing import Any, Callable, Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -124,14 +124,18 @@ def encode_float64_multi_array(msg: Float64MultiArray) -> bytes:
         return msg.serialize()
 
 
+def stamped_doubles_bytes(sec: int, nanosec: int, frame_id: str, values: Sequence[float]) -> bytes:
+    """XCDR1 bytes of a Header (stamp s + ns, frame_id) followed by float64 fields, without building
+    the message: a PoseStamped (7 values: position x y z, orientation x y z w) or a WrenchStamped (6:
+    force, torque), the bytes :func:`encode_pose_stamped` / :func:`encode_wrench_stamped` give.
+    Raises struct.error / UnicodeEncodeError for what the message could not hold either."""
+    block, off = _string(frame_id, 8)
+    return b''.join((_LE_HEADER, _TIME.pack(sec, nanosec), block, _ZEROS[:-off & 7], _f64(len(values)).pack(*values)))
+
+
 def _stamped_doubles(header: Header, values: Tuple[float, ...]) -> bytes:
     """A Header followed by float64 fields (PoseStamped, WrenchStamped)."""
-    parts = [_LE_HEADER, _TIME.pack(header.stamp.sec, header.stamp.nanosec)]
-    block, off = _string(header.frame_id, 8)
-    parts.append(block)
-    parts.append(_ZEROS[:-off & 7])
-    parts.append(_f64(len(values)).pack(*values))
-    return b''.join(parts)
+    return stamped_doubles_bytes(header.stamp.sec, header.stamp.nanosec, header.frame_id, values)
 
 
 def encode_pose_stamped(msg: PoseStamped) -> bytes:
