@@ -63,11 +63,19 @@ GOAL_MISSED_PERCENT = 0.1
 
 PARTNERS = {
     'echo': [str(REPO / 'bench' / 'loop_echo_node.py')],
+    # the same echo again, interleaved as a third column: echo2/echo is the ratios' noise floor
+    'echo2': [str(REPO / 'bench' / 'loop_echo_node.py')],
     'servo': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo'],
     'profiled': [str(REPO / 'bench' / 'servo_profile_node.py')],
     # the servo node of another checkout (--baseline DIR, e.g. the commit before a change), same sim
     'baseline': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo'],
+    # --breakdown --baseline DIR: the same stage timers around the servo node of DIR
+    'profiled_baseline': [str(REPO / 'bench' / 'servo_profile_node.py')],
 }
+ECHOES = ('echo', 'echo2')
+#: the bootstrap over rounds: resamples, interval
+BOOTSTRAP_RESAMPLES = 2000
+BOOTSTRAP_LEVEL = 0.9
 #: acceptance goals of issue 13: servo / echo measured side by side in the same session
 GOAL_RATIO_MISSED = 1.5
 GOAL_RATIO_P99 = 1.5
@@ -118,8 +126,10 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_')
     lat_file = os.path.join(out_dir, 'latency.npz')
     sim_env, other_env = dict(env), dict(env)
-    if partner == 'baseline':
+    if partner in ('baseline', 'profiled_baseline'):
         other_env['PYTHONPATH'] = str(Path(args.baseline).resolve()) + os.pathsep + os.environ.get('PYTHONPATH', '')
+    if partner == 'profiled_baseline':
+        other_env['VSA_CUBEBOT_PROFILE_TREE'] = str(Path(args.baseline).resolve())
     if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
         cpus = sorted(os.sched_getaffinity(0))
         sim_env[runner.AFFINITY_ENV_VAR], other_env[runner.AFFINITY_ENV_VAR] = str(cpus[0]), str(cpus[-1])
@@ -131,12 +141,12 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     servo_params = [f'algorithm:={args.algorithm}', *args.servo_param]
     profile_file = os.path.join(out_dir, 'profile.npz')
     cmd = PARTNERS[partner] + ['--transport', transport]
-    if partner == 'profiled':
+    if partner in ('profiled', 'profiled_baseline'):
         cmd += ['--profile-file', profile_file]
-    if partner != 'echo':
+    if partner not in ECHOES:
         cmd += ['--ros-args'] + [a for p in servo_params for a in ('-p', p)]
     # `python -m` puts the working directory first on sys.path: run each node from its own tree
-    tree = Path(args.baseline).resolve() if partner == 'baseline' else REPO
+    tree = Path(args.baseline).resolve() if partner in ('baseline', 'profiled_baseline') else REPO
     other = subprocess.Popen([sys.executable] + cmd, env=other_env, cwd=tree, stdout=logs['other'],
                              stderr=subprocess.STDOUT, text=True)
     print(f'{progress} {mode:9s} {partner:5s} {transport:3s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
@@ -182,7 +192,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         raise SystemExit('\n'.join(errors) or 'no latency file written')
     with np.load(lat_file) as archive:
         raw = dict(archive)
-    if partner == 'profiled':
+    if partner in ('profiled', 'profiled_baseline'):
         if not os.path.exists(profile_file):
             raise SystemExit('the profiled servo wrote no profile')
         with np.load(profile_file) as archive:
@@ -226,6 +236,59 @@ def pooled(runs: list) -> dict:
             'stale': 100.0 * total('stale_steps') / max(total('stale_checked'), 1),
             'late_ticks': 100.0 * total('late_ticks') / max(total('ticks'), 1), 'overruns': total('overruns'),
             'stalls': len(sizes), 'longest': ' '.join(str(v) for v in sizes[:4]), 'lat_ms': lat_ms}
+
+
+def missed_fraction(runs: list) -> float:
+    """Pooled missed-cycle fraction of runs (misses summed over cycles summed), as :func:`pooled`."""
+    return sum(int(r['missed']) for r in runs) / max(sum(int(r['checked']) for r in runs), 1)
+
+
+def pooled_p99(runs: list) -> float:
+    """p99 (ms) of the pooled latency samples of runs, as :func:`pooled`."""
+    return float(np.percentile(np.concatenate([r['latency_ns'] for r in runs]) * 1e-6, 99))
+
+
+def safe_ratio(a: float, b: float) -> float:
+    return a / b if b else (float('inf') if a else float('nan'))
+
+
+def round_ratios(num: list, den: list, stat) -> list:
+    """stat(num round) / stat(den round) per round (the runs of one round were interleaved)."""
+    return [safe_ratio(stat([a]), stat([b])) for a, b in zip(num, den)]
+
+
+def bootstrap_interval(num: list, den: list, stat, seed: int = 13) -> tuple:
+    """BOOTSTRAP_LEVEL interval of the pooled stat(num) / stat(den) when the rounds are resampled with
+    replacement (a round's two runs stay together): how far the pooled ratio moves with the rounds."""
+    rng = np.random.default_rng(seed)
+    k = min(len(num), len(den))
+    values = []
+    for _ in range(BOOTSTRAP_RESAMPLES if stat is missed_fraction else BOOTSTRAP_RESAMPLES // 4):
+        pick = rng.integers(0, k, k)
+        values.append(safe_ratio(stat([num[i] for i in pick]), stat([den[i] for i in pick])))
+    values = np.array(values, dtype=float)
+    values = values[~np.isnan(values)]
+    if values.size == 0:
+        return float('nan'), float('nan')
+    tail = (1.0 - BOOTSTRAP_LEVEL) / 2.0
+    lo, hi = np.quantile(values, [tail, 1.0 - tail])
+    return float(lo), float(hi)
+
+
+def uncertainty_lines(runs: dict, mode: str, tr: str, num: str) -> list:
+    """Figures that show how far the acceptance ratios (num/echo, pooled over the rounds) can be
+    trusted: per-round ratios, their median, a bootstrap interval over rounds."""
+    a, b = runs[(mode, num, tr)], runs[(mode, 'echo', tr)]
+    lines = []
+    for title, stat in (('missed cycles', missed_fraction), ('p99 latency', pooled_p99)):
+        per = round_ratios(a, b, stat)
+        lo, hi = bootstrap_interval(a, b, stat)
+        finite = [v for v in per if np.isfinite(v)]
+        med = f'{np.median(finite):.2f}' if finite else 'n/a'
+        lines.append(f'    {num}/echo {title}: per round {" ".join(f"{v:.2f}" for v in per)}; median {med}; '
+                     f'bootstrap {100 * BOOTSTRAP_LEVEL:.0f}% interval of the pooled ratio over rounds '
+                     f'[{lo:.2f}, {hi:.2f}]')
+    return lines
 
 
 def plot(results: dict, path: Path, algorithm: str) -> None:
@@ -289,15 +352,17 @@ def print_breakdown(runs: list, mode: str) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seconds', type=float, default=8.0, help='measured duration of each loop run (s)')
-    parser.add_argument('--rounds', type=int, default=2, help='runs per configuration, interleaved (>= 1)')
+    parser.add_argument('--seconds', type=float, default=5.0, help='measured duration of each loop run (s)')
+    parser.add_argument('--rounds', type=int, default=4, help='runs per configuration, interleaved (>= 1); '
+                        'the bootstrap interval over rounds needs several')
     parser.add_argument('--modes', default='normal,rt,rt_pinned', help="comma list of 'normal' (default "
                         "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0 + mlockall; needs root) and "
                         "'rt_pinned' (rt + one CPU per node)")
     parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
     parser.add_argument('--transports', default=None,
                         help="comma list of 'dds' and 'ros' (rclpy); default dds,ros where rclpy imports, else dds")
-    parser.add_argument('--partners', default='echo,servo', help="comma list of 'echo' and 'servo'")
+    parser.add_argument('--partners', default='echo,servo,echo2', help="comma list of 'echo', 'servo' and "
+                        "'echo2' (the echo again: echo2/echo is the ratios' noise floor)")
     parser.add_argument('--servo-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='extra servo parameter (repeatable), e.g. diagnostics_rate_hz:=1.0')
     parser.add_argument('--breakdown', action='store_true', help='only the per-cycle cost breakdown: the servo '
@@ -312,19 +377,20 @@ def main() -> int:
     transports = [t.strip() for t in (args.transports or ('dds,ros' if have_ros else 'dds')).split(',') if t.strip()]
     partners = [p.strip() for p in args.partners.split(',') if p.strip()]
     if args.breakdown:
-        partners = ['profiled']
+        partners = ['profiled'] + (['profiled_baseline'] if args.baseline else [])
     elif args.baseline and 'baseline' not in partners:
         partners.append('baseline')
     modes = [m.strip() for m in args.modes.split(',') if m.strip()]
     if not modes or any(m not in MODE_TITLES for m in modes) or args.rounds < 1 or not args.seconds > 0 \
             or not transports or any(t not in ('dds', 'ros') for t in transports) \
             or not partners or any(p not in PARTNERS for p in partners):
-        parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --transports dds, ros; --partners echo, servo; "
+        parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --transports dds, ros; --partners echo, servo, echo2; "
                      "--rounds >= 1; --seconds > 0")
     if 'ros' in transports and not have_ros:
         parser.error('--transports ros: rclpy does not import (source ROS 2 first, e.g. bash tools/with_ros2.sh ...)')
     if not have_ros:
         print('(rclpy does not import here: dds columns only; run through tools/with_ros2.sh for the rclpy columns)')
+    started = time.monotonic()
     order = [(mode, partner, tr) for _ in range(args.rounds) for mode in modes for partner in partners
              for tr in transports]
     runs: dict = {}
@@ -338,7 +404,11 @@ def main() -> int:
             print('NOT APPLIED: ' + '; '.join(sorted(notes)))
         for mode in modes:
             for tr in transports:
-                print_breakdown(runs[(mode, 'profiled', tr)], f'{mode}, {tr}')
+                for partner in partners:
+                    which = f'the servo of {args.baseline} (baseline)' if partner == 'profiled_baseline' else \
+                        'this checkout\'s servo'
+                    print_breakdown(runs[(mode, partner, tr)], f'{mode}, {tr}; {which}')
+        print(f'(load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; {time.monotonic() - started:.0f} s)')
         return 0
     results = {key: pooled(r) for key, r in runs.items()}
     print()
@@ -370,6 +440,8 @@ def main() -> int:
         ratios = [('servo/goal', ('servo', transports[0]), None)] if 'servo' in partners else []
         if 'servo' in partners and 'echo' in partners:
             ratios += [(f'servo/echo {t}', ('servo', t), ('echo', t)) for t in transports]
+        if 'echo2' in partners and 'echo' in partners:
+            ratios += [(f'echo2/echo {t}', ('echo2', t), ('echo', t)) for t in transports]
         if 'ros' in transports and 'dds' in transports:
             ratios += [(f'{p} ros/dds', (p, 'ros'), (p, 'dds')) for p in partners]
         print(f'{"figure":34s} ' + ' '.join(f'{p + " " + t:>11s}' for p, t in columns) + f' {"goal":>7s} '
@@ -397,6 +469,16 @@ def main() -> int:
                     ratio = s_[key] / e[key] if e[key] else float('inf') if s_[key] else 0.0
                     print(f'  {mode} {tr} {title}: servo {s_[key]:.3f} / echo {e[key]:.3f} = {ratio:.2f} '
                           f'(goal <= {goal}) {"yes" if ratio <= goal else "NO"}')
+                if args.rounds > 1:
+                    print('    (not the acceptance statistic: how far the pooled ratios above move with the rounds)')
+                    for line in uncertainty_lines(runs, mode, tr, 'servo'):
+                        print(line)
+                    if 'echo2' in partners:
+                        e2 = results[(mode, 'echo2', tr)]
+                        print(f'    control: the echo against itself (echo2/echo, the noise floor of these ratios): '
+                              f'missed {safe_ratio(e2["missed"], e["missed"]):.2f}, p99 {safe_ratio(e2["p99"], e["p99"]):.2f}')
+                        for line in uncertainty_lines(runs, mode, tr, 'echo2'):
+                            print(line)
                 base = results.get((mode, 'baseline', tr))
                 if base is not None:
                     print(f'  {mode} {tr} baseline servo ({args.baseline}): missed {base["missed"]:.3f} % '
@@ -404,7 +486,8 @@ def main() -> int:
                           f'{base["p99"]:.3f} ms ({base["p99"] / e["p99"]:.2f}x), CPU {base["cpu_us"]:.1f} us '
                           f'({base["cpu_us"] / e["cpu_us"]:.2f}x)')
     print(f'(servo/goal < 1 meets the goal (servo on {transports[0]}); servo/echo compares the servo with the floor '
-          f'measured in the same session; ros/dds is the rclpy figure over the dds one. Load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)')
+          f'measured in the same session; ros/dds is the rclpy figure over the dds one. Load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; '
+          f'{time.monotonic() - started:.0f} s)')
     plot(results, args.plot, args.algorithm)
     print(f'plot: {args.plot}')
     return 0

@@ -6,6 +6,8 @@ taken out of its caller's)::
 
     python bench/servo_profile_node.py --profile-file F.npz --transport dds [--ros-args ...]
 
+(with ``VSA_CUBEBOT_PROFILE_TREE=DIR``: the servo node of the checkout in DIR, same timers)
+
 Stages: receive+deserialise (the joint-state subscription's take + decode, up to the callback),
 joint-name mapping, kinematics+dynamics (Pinocchio and the tool/elbow quantities), law (pose
 error, the law's torque and the servo's glue around it: frames, elbow target, blending; with the
@@ -23,13 +25,32 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+#: the checkout whose servo node is profiled (bench_servo_loop --breakdown --baseline DIR sets it to DIR);
+#: default this one. An older checkout may lack the compiled kernel: optional here
+TREE_ENV_VAR = 'VSA_CUBEBOT_PROFILE_TREE'
+_HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.environ.get(TREE_ENV_VAR) or _HERE)
+
+
+def _this_trees_output_files():
+    """This checkout's output_files (atomic_output), whichever tree's package is imported (it imports
+    nothing of the package; an older checkout may not have it)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location('_profile_output_files',
+                                                  os.path.join(_HERE, 'vsa_cubebot_control', 'output_files.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 
 from vsa_cubebot_control.nodes import cartesian_stiffness_servo as node_module  # noqa: E402
-from vsa_cubebot_control.output_files import atomic_output  # noqa: E402
-from vsa_cubebot_control.servo import kernel as kernel_module  # noqa: E402
 from vsa_cubebot_control.servo import servo as servo_module  # noqa: E402
 from vsa_cubebot_control.transport import run_node  # noqa: E402
+atomic_output = _this_trees_output_files().atomic_output
+try:
+    from vsa_cubebot_control.servo import kernel as kernel_module  # noqa: E402
+except ImportError:                 # a checkout from before the compiled cycle
+    kernel_module = None
 
 STAGES = ('receive+deserialise', 'joint-name mapping', 'kinematics+dynamics', 'law', 'limits+checks',
           'serialise', 'write', 'other')
@@ -148,7 +169,7 @@ def profiled_node(path: str):
             prof.wrap(srv.elbow, 'evaluate', 'kinematics+dynamics')
         prof.wrap(servo_module, 'pose_error', 'law')
         compiled = getattr(srv, '_compiled', None)
-        if compiled is not None:
+        if compiled is not None and kernel_module is not None:
             # the compiled cycle (servo/kernel.py): its Pinocchio calls are kinematics+dynamics, the C call
             # (pose error, law, compensation, limits) is law, the kernel's limit after a Python-path cycle
             # is limits+checks; the C object takes no attributes, so a Python stand-in holds the timers
