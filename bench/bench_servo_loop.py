@@ -1,6 +1,6 @@
 """Closed-loop benchmark: cartesian_stiffness_servo + torque_arm_sim, two processes, 1 kHz, dds and rclpy.
 
-    PYTHONPATH=. /work/venv/bin/python bench/bench_servo_loop.py [--seconds 8] [--rounds 2]
+    PYTHONPATH=. /work/venv/bin/python bench/bench_servo_loop.py [--seconds 5] [--rounds 4]
         [--modes normal,rt,rt_pinned] [--transports dds,ros] [--algorithm jacobian_transpose]
         [--plot out/bench_servo_loop_latency.png]
 
@@ -32,12 +32,24 @@ is warm-up and not counted. Plot: complementary CDF of the latency per configura
 Issue 13 goals (ratios measured side by side, so they hold on any machine): servo/echo missed
 cycles <= 1.5, p99 latency <= 1.5, process CPU time per cycle <= 2 (all threads, /proc schedstat,
 over the measured window, per joint state the sim published); the absolute goals above stay in the
-table for the record.
+table for the record. The acceptance ratios are of the pooled figures: missed = misses summed over
+the rounds / cycles summed (servo over echo), p99 of all latency samples of a column pooled, CPU =
+the mean over the rounds of each run's CPU per cycle.
+
+How far those ratios can be trusted (printed below them, labelled, not the acceptance statistic):
+``echo2`` is the same echo node again as a third interleaved column (default partners
+echo,servo,echo2), so echo2/echo is the noise floor of a servo/echo ratio; for servo/echo and
+echo2/echo the ratio per round (a round's runs are interleaved), their median, and a bootstrap 90 %
+interval of the pooled ratio (rounds resampled with replacement, a round's runs kept together;
+2000 resamples, 500 for p99). Misses come in stalls, a few dozen per column, so a single bad round
+moves the pooled missed ratio by more than the goal's margin. Defaults 4 rounds x 5 s: ~6 min for
+``--modes normal,rt --transports dds`` (each run also spends ~10 s starting, discovering, warming up).
 
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,
 limits+checks, serialise, write, other). ``--baseline DIR``: also the servo node of another
-checkout (e.g. ``git archive <commit> | tar -x -C DIR``) interleaved, for before/after.
+checkout (e.g. ``git archive <commit> | tar -x -C DIR``) interleaved, for before/after (with
+``--breakdown``: the same stage timers around DIR's servo node).
 """
 
 import argparse
