@@ -63,18 +63,20 @@ from ..transport import QoS, SetParametersResult, Transport, run_node
 from ..transport.lifecycle import INACTIVE
 from ..transport.lifecycle_services import LifecycleInterface
 from ..transport.parameter_table import declare_table
-from ..transport.messages import (DiagnosticArray, Float64MultiArray, Header, JointState, MultiArrayLayout, Point,
-                                  Pose, PoseStamped, Quaternion, Vector3, Wrench, WrenchStamped)
+from ..transport.messages import DiagnosticArray, Float64MultiArray, JointState, MultiArrayLayout, PoseStamped, WrenchStamped
 from ._diagnostics import ERROR, OK, WARN, single_status_array
 from ._effort_commands import command_dimension, command_label
 from ._realtime import freeze_startup_objects
-from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays
-from ._stamps import stamp_ns, time_msg
+from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays, stamped_doubles_bytes
+from ._stamps import stamp_ns
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
 #: Joint-state reader QoS: stream QoS (reliable, volatile) with reader depth 1 (matches any stream writer).
 LATEST = QoS(QoS.STREAM.reliability, QoS.STREAM.durability, QoS.STREAM.history, 1)
+
+#: The commanded wrench while not servoing (N, Nm).
+_NO_WRENCH = (0.0,) * 6
 
 #: Parameters forwarded to ``CartesianStiffnessServo.set_parameter``: every changeable one of the table.
 CORE_PARAMETERS = tuple(PARAMETERS.names(read_only=False))
@@ -145,6 +147,8 @@ class CartesianStiffnessServoNode:
         self._mode = 'waiting'
         self._cycle_us_max = 0.0
         self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(n, 0)]), data=[0.0] * n)
+        self._cmd_dim = self._msg.layout.dim[0]   # its label names each command's source stamp
+        self._no_flags = getattr(self.servo, '_no_flags', None)   # the core's shared all-False joint flags
         self._zero3 = np.zeros(3)
         self._stale_timeout = float(values['stale_timeout'])
         self._max_future_ns = int(float(values['max_future_stamp']) * 1e9)
@@ -340,13 +344,14 @@ class CartesianStiffnessServoNode:
         if not math.isfinite(sum(data)):          # the core guarantees this; never publish a NaN / inf
             return
         msg = self._msg
-        msg.layout.dim[0].label = command_label(self._state_stamp_ns)
+        self._cmd_dim.label = command_label(self._state_stamp_ns)
         msg.data = data
         self.cmd_pub.publish(msg)
         with self._lock:                          # the bookkeeping comes after the command is out
             status = self.servo.status
             mode, reason = status.mode, status.reason
-            clamped, saturated = status.error_clamped, bool(status.saturated.any())
+            flags = status.saturated              # (the core's shared all-False flags in most cycles)
+            clamped, saturated = status.error_clamped, flags is not self._no_flags and bool(flags.any())
         self.cycles += 1
         self.clamped_cycles += clamped
         self.saturated_cycles += saturated
@@ -373,17 +378,17 @@ class CartesianStiffnessServoNode:
         self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - t0) * 1e6)
 
     def _publish_feedback(self, servoing: bool) -> None:
-        header = Header(stamp=time_msg(self._state_stamp_ns), frame_id=self.reference_frame)
+        """~/current_pose and ~/commanded_wrench (stamped with the joint state's stamp), written as
+        fixed_cdr's bytes of the PoseStamped and WrenchStamped without building the messages."""
+        sec, nanosec = divmod(self._state_stamp_ns, 1_000_000_000)
         p, _ = self.servo.current_pose()
-        qx, qy, qz, qw = self.servo.quaternion('xyzw')
-        self.pose_pub.publish(PoseStamped(header=header, pose=Pose(
-            position=Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-            orientation=Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)))))
-        w = self.servo.wrench if servoing else np.zeros(6)
+        qx, qy, qz, qw = self.servo.quaternion('xyzw').tolist()
+        x, y, z = p.tolist()
+        self.pose_pub.publish_serialized(stamped_doubles_bytes(sec, nanosec, self.reference_frame,
+                                                               (x, y, z, qx, qy, qz, qw)))
         frame = self.reference_frame if self.servo.error_frame == 'world' else self.tool_frame
-        self.wrench_pub.publish(WrenchStamped(header=Header(stamp=header.stamp, frame_id=frame), wrench=Wrench(
-            force=Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2])),
-            torque=Vector3(x=float(w[3]), y=float(w[4]), z=float(w[5])))))
+        self.wrench_pub.publish_serialized(stamped_doubles_bytes(
+            sec, nanosec, frame, self.servo.wrench.tolist() if servoing else _NO_WRENCH))
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""
