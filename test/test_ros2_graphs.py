@@ -70,8 +70,9 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
 #: run-to-run spread in 2 of 4 runs on a loaded machine (optimal: MSE 2.602 vs 2.582 mm^2), two at a
 #: time in 1 of 5 (drawing_error: 1.606 vs 1.580), in about the same wall time (the demos are CPU-bound).
 #: The lockstep was lost: in that trial's bag the bridge's command stamps skip sim-time steps (12 gaps,
-#: up to 45 ms, vs 5 ms on dds), i.e. the sim stepped without a command of its own (vsa_cube_sim's
-#: 0.5 s lockstep_timeout_s steps anyway, unreported) -- a demo issue, not one of this test
+#: up to 45 ms, vs 5 ms on dds), i.e. the sim stepped without a command of its own after its 0.5 s
+#: lockstep_timeout_s. The demo's sim now waits 2 s (graph_demo.LOCKSTEP_TIMEOUT_S) and counts such
+#: steps (timeout_steps in its diagnostics, and a warning)
 DEMOS_AT_ONCE = 2
 
 
