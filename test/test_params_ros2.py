@@ -17,7 +17,11 @@ from ros2_util import NodeGroup, RclpyObserver, requires_ros2
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
-NODES = {'cartesian_stiffness_servo': [], 'torque_arm_sim': [], 'vsa_cube_sim': [],
+#: the tables are what is checked, not the loops: torque_arm_sim's joint states (and so the servo's
+#: cycles) at 50 Hz instead of 1 kHz and vsa_cube_sim at a tenth of real time leave the CPU of a
+#: 2-core machine to the twelve processes' start-up and the service calls
+NODES = {'cartesian_stiffness_servo': [], 'torque_arm_sim': ['-p', 'publish_rate_hz:=50.0'],
+         'vsa_cube_sim': ['-p', 'real_time_factor:=0.1'],
          'state_publisher': ['-p', 'urdf_file:=config/urdf/k1607.urdf'], 'drawing_markers': [], 'servo_markers': []}
 TYPES = {'bool': 1, 'integer': 2, 'double': 3, 'string': 4, 'byte_array': 5, 'bool_array': 6, 'integer_array': 7,
          'double_array': 8, 'string_array': 9}

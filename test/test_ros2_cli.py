@@ -31,12 +31,17 @@ from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
 NODES = ('trajectory_planner', 'torque_arm_sim', 'cartesian_stiffness_servo')
-#: the servo loop at a 250 Hz state rate with 0.5 s stale timeouts, as in test_ros2_graphs.py: at the
-#: 1 kHz defaults a loaded 2-core machine stalls the loop past the servo's 50 ms stale timeout, the
-#: servo holds, and a target pose from `ros2 topic pub` moved nothing (the CLI sees the same topics)
+#: the servo loop at a 100 Hz state rate with 0.5 s stale timeouts: at the 1 kHz defaults a loaded
+#: 2-core machine stalls the loop past the servo's 50 ms stale timeout, the servo holds, and a target
+#: pose from `ros2 topic pub` moved nothing (the CLI sees the same topics); no check here depends on
+#: the rate, and every subscriber of the stream (the servo, ``ros2 topic hz``, the probes and the
+#: recorders) costs CPU per message
 NODE_ARGS = {'trajectory_planner': ['--params-file', str(REPO / 'config' / 'circle_drawing.yaml')],
-             'torque_arm_sim': ['--ros-args', '-p', 'command_timeout:=0.5', '-p', 'publish_rate_hz:=250.0'],
+             'torque_arm_sim': ['--ros-args', '-p', 'command_timeout:=0.5', '-p', 'publish_rate_hz:=100.0'],
              'cartesian_stiffness_servo': ['--ros-args', '-p', 'stale_timeout:=0.5']}
+#: a topic each node of NODES publishes: the graph is up once all three have a publisher
+NODE_TOPICS = {'trajectory_planner': '/circle/desired_path', 'torque_arm_sim': '/joint_states',
+               'cartesian_stiffness_servo': '/effort_controller/commands'}
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters', 'list_parameters',
                   'set_parameters', 'set_parameters_atomically')
 HZ_TOPIC = '/cartesian_stiffness_servo/current_pose'
@@ -51,6 +56,7 @@ class Graph:
         self.domain = self.nodes.domain
         self.hz = None
         self.hz_lines = []
+        self.closed = False
 
     def cli(self, *args, timeout: float = 90.0, check: bool = True) -> subprocess.CompletedProcess:
         """``ros2 ARGS`` on this graph's domain (rmw warnings checked)."""
@@ -62,10 +68,14 @@ class Graph:
         return [c.result(timeout=timeout, check=check) for c in started]
 
     def start_hz(self) -> None:
-        """``ros2 topic hz`` of the servo's pose stream from now on (averaging over all it receives)."""
+        """``ros2 topic hz`` of the servo's pose stream from now on (averaging over all it receives);
+        each stdout line with the time it was read."""
+        self.hz_lines = []
         self.hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000'], env=ros2_env(self.domain),
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-        threading.Thread(target=lambda: self.hz_lines.extend(self.hz.stdout), daemon=True).start()
+        hz = self.hz
+        threading.Thread(target=lambda: self.hz_lines.extend((time.monotonic(), line) for line in hz.stdout),
+                         daemon=True).start()
 
     def stop_hz(self) -> str:
         """Stop ``ros2 topic hz`` (SIGINT) and return its stderr."""
@@ -81,12 +91,25 @@ class Graph:
         return err
 
     def close(self) -> dict:
+        self.closed = True
         self.stop_hz()
         return self.nodes.close()
 
 
 def _ready(g: 'Graph') -> 'Graph':
-    """Wait until ``ros2 node list`` lists the graph's three nodes; then ``ros2 topic hz`` starts."""
+    """Wait until each node's publisher is discovered (an in-process dds participant: no CLI start-up
+    per try), then until ``ros2 node list`` lists the graph's three nodes."""
+    from vsa_cubebot_control.transport import create_transport
+    with DDS_SETUP_LOCK:
+        probe = create_transport('ready_probe', backend='dds', domain_id=g.domain)
+    try:
+        def publishing():
+            g.nodes.check_alive()
+            return all(probe.get_publishers_qos(topic) for topic in NODE_TOPICS.values())
+        probe.spin_until(publishing, 120)
+    finally:
+        with DDS_SETUP_LOCK:
+            probe.shutdown()
     deadline = time.monotonic() + 120
     names = set()
     while time.monotonic() < deadline:
@@ -95,20 +118,39 @@ def _ready(g: 'Graph') -> 'Graph':
         if all('/' + n in names for n in NODES):
             break
     assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
-    g.start_hz()
     return g
+
+
+class Graphs(dict):
+    """{backend: Graph or the exception that stopped it}; :meth:`stop` ends a graph's node processes."""
+
+    def __init__(self, started: dict) -> None:
+        super().__init__()
+        self.started = started
+
+    def stop(self, *backends: str) -> None:
+        """SIGINT to all nodes of these backends' graphs (default: every one still running), side by
+        side; each node must exit 0 without a traceback."""
+        graphs = {b: g for b, g in self.started.items() if (b in backends or not backends) and not g.closed}
+        if not graphs:
+            return
+        with ThreadPoolExecutor(len(graphs)) as pool:
+            outputs = dict(zip(graphs, pool.map(lambda g: g.close(), graphs.values())))
+        for backend, per_node in outputs.items():
+            graphs[backend].nodes.assert_clean(per_node)
 
 
 @pytest.fixture(scope='module')
 def graphs():
-    """Both backends' graphs, started side by side (each on its own domain), each ready;
-    {backend: Graph or the exception that stopped it}. Every node must exit 0 on SIGINT at the end."""
+    """Both backends' graphs, started side by side (each on its own domain), each ready (a
+    :class:`Graphs`). Their nodes use CPU for as long as they run: the last test that uses a graph
+    stops it (the rclpy one: test_topic_pub..., the dds one: the ``bags`` fixture), the module's end
+    whatever still runs."""
     backends = ['dds'] + ([] if RCLPY_MISSING else ['ros'])
-    started = {b: Graph(b) for b in backends}
+    ready = Graphs({b: Graph(b) for b in backends})
     try:
-        with ThreadPoolExecutor(len(started)) as pool:
-            futures = {b: pool.submit(_ready, g) for b, g in started.items()}
-            ready = {}
+        with ThreadPoolExecutor(len(backends)) as pool:
+            futures = {b: pool.submit(_ready, g) for b, g in ready.started.items()}
             for b, f in futures.items():
                 try:
                     ready[b] = f.result()
@@ -116,10 +158,7 @@ def graphs():
                     ready[b] = exc
         yield ready
     finally:
-        with ThreadPoolExecutor(len(started)) as pool:
-            outputs = dict(zip(started, pool.map(lambda g: g.close(), started.values())))
-    for backend, per_node in outputs.items():
-        started[backend].nodes.assert_clean(per_node)
+        ready.stop()
 
 
 def on_both(graphs, check):
@@ -127,233 +166,13 @@ def on_both(graphs, check):
     def run(g):
         if isinstance(g, Exception):
             raise g
+        assert not g.closed, f'the {g.backend} graph was stopped by an earlier test, its last user (see graphs())'
         return check(g)
     return on_each(graphs, run)
 
 
-# ---------------------------------------------------------------- graph listings
-def test_node_topic_and_service_lists(graphs):
-    def check(graph):
-        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t', '--no-daemon'),
-                                                          ('service', 'list', '-t', '--no-daemon')))
-        listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
-        for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
-                             '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
-                             '/cartesian_stiffness_servo/current_pose': 'geometry_msgs/msg/PoseStamped',
-                             '/cartesian_stiffness_servo/target_pose': 'geometry_msgs/msg/PoseStamped',
-                             '/circle/equilibrium_trajectory': 'trajectory_msgs/msg/JointTrajectory',
-                             '/circle/desired_path': 'nav_msgs/msg/Path',
-                             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}.items():
-            assert listed.get(topic) == type_, f'{topic}: ros2 topic list -t says {listed.get(topic)!r}\n{topics}'
-        srv = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', services, re.M))
-        for node in NODES:
-            for name in PARAM_SERVICES:
-                kind = ''.join(p.capitalize() for p in name.split('_'))
-                assert srv.get(f'/{node}/{name}') == f'rcl_interfaces/srv/{kind}', f'/{node}/{name} missing:\n{services}'
-    on_both(graphs, check)
-
-
-def test_topic_echo_joint_states_once(graphs):
-    def check(graph):
-        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length').stdout
-        msg = yaml.safe_load(out.split('\n---')[0])
-        assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
-        assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
-        assert msg['header']['stamp']['sec'] > 1_600_000_000  # wall time of this run, not zero
-    on_both(graphs, check)
-
-
-def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
-    """``ros2 topic hz`` of the servo's pose stream (running since the graph was ready) vs. our own dds
-    subscriber on the same topic: the stream's rate is steady, so hz's average over its whole window
-    and ours over the last seconds agree."""
-    from vsa_cubebot_control.transport import QoS, create_transport
-    from vsa_cubebot_control.transport.messages import PoseStamped
-
-    def check(graph):
-        stamps = []
-        with DDS_SETUP_LOCK:
-            probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
-            probe.create_subscription(PoseStamped, HZ_TOPIC, lambda m: stamps.append(time.monotonic()), QoS.STREAM)
-        try:
-            assert probe.spin_until(lambda: len(stamps) > 1, 60), 'no pose from the servo'
-            t0 = stamps[-1]
-            # 4 s of our own samples, and hz printing its average meanwhile (hz starts slowly on a loaded machine)
-            n0 = len(graph.hz_lines)
-            probe.spin_until(lambda: time.monotonic() > t0 + 4.0 and any(
-                'average rate' in line for line in graph.hz_lines[n0:]) or time.monotonic() > t0 + 90, 95)
-        finally:
-            err = graph.stop_hz()
-            with DDS_SETUP_LOCK:
-                probe.shutdown()
-        out = ''.join(graph.hz_lines)
-        assert_no_rmw_warnings(err, 'ros2 topic hz')
-        rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+)', out)]
-        assert rates, f'ros2 topic hz printed no rate:\n{out[-1000:]}\n{err[-1000:]}'
-        recent = [s for s in stamps if s >= t0]
-        ours = (len(recent) - 1) / (recent[-1] - recent[0])
-        assert ours > 1, f'the servo published its pose at only {ours:.1f} Hz'
-        assert 0.6 * ours < rates[-1] < 1.4 * ours, f'ros2 topic hz says {rates[-1]:.1f} Hz, our subscriber {ours:.1f} Hz'
-    on_both(graphs, check)
-
-
-RCLPY_GRAPH_QOS = '''
-import json, sys, time
-import rclpy
-rclpy.init()
-node = rclpy.create_node('qos_inspector')
-topics = sys.argv[1:]
-found = {}
-end = time.monotonic() + 60
-while time.monotonic() < end and len(found) < len(topics):
-    rclpy.spin_once(node, timeout_sec=0.2)
-    for t in topics:
-        infos = node.get_publishers_info_by_topic(t)
-        if infos:
-            found[t] = [[i.node_name, i.topic_type, i.qos_profile.reliability.name, i.qos_profile.durability.name,
-                         i.qos_profile.history.name, i.qos_profile.depth] for i in infos]
-print(json.dumps(found))
-'''
-
-
-def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graphs):
-    """rclpy's graph API (rmw_cyclonedds) on every documented topic our three nodes publish: type,
-    node and QoS exactly as the topic's msg_docs page states."""
-    pages = {}
-    for page in (REPO / 'msg_docs').glob('*.md'):
-        text = page.read_text()
-        topic = re.search(r'^# `([^`]+)`', text, re.M)
-        qos = re.search(r'\*\*QoS:\*\* .*?: (RELIABLE|BEST_EFFORT), (VOLATILE|TRANSIENT_LOCAL), KEEP_LAST (\d+)', text)
-        type_ = re.search(r'\*\*Type:\*\* `([^`]+)`', text)
-        if topic and qos and type_:
-            pages[topic.group(1)] = (type_.group(1), qos.group(1), qos.group(2), int(qos.group(3)))
-    expected_publishers = {'/joint_states': 'torque_arm_sim', '/effort_controller/commands': 'cartesian_stiffness_servo',
-                           '/cartesian_stiffness_servo/current_pose': 'cartesian_stiffness_servo',
-                           '/cartesian_stiffness_servo/commanded_wrench': 'cartesian_stiffness_servo',
-                           '/circle/equilibrium_trajectory': 'trajectory_planner',
-                           '/circle/desired_path': 'trajectory_planner'}
-
-    def check(graph):
-        res = subprocess.run([sys.executable, '-c', RCLPY_GRAPH_QOS, *expected_publishers], capture_output=True,
-                             text=True, timeout=120, env=ros2_env(graph.domain))
-        assert res.returncode == 0, res.stderr[-2000:]
-        assert_no_rmw_warnings(res.stderr, 'rclpy graph query')
-        found = json.loads(res.stdout.strip().splitlines()[-1])
-        for topic, node in expected_publishers.items():
-            type_, reliability, durability, depth = pages[topic]
-            if (reliability, durability) == ('RELIABLE', 'VOLATILE'):   # msg_docs/README: publishers keep >= 1000
-                depth = max(depth, 1000)
-            assert found.get(topic) == [[node, type_, reliability, durability, 'KEEP_LAST', depth]], \
-                (topic, found.get(topic))
-    on_both(graphs, check)
-
-
-# ---------------------------------------------------------------- parameters
-def test_param_list_get_describe(graphs):
-    def check(graph):
-        listed, got, described, sim = (r.stdout for r in graph.clis(
-            ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
-            ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
-            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
-            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon')))
-        names = set(listed.split())
-        assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
-        # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
-        assert got.strip() == ("String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', "
-                               "'joint7']"), got
-        assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), \
-            described
-        assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
-        # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
-        assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n',
-                         described), described
-        assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n'
-                         r'\s+Max value: 1000000\n', described), described
-        # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
-        assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
-                         r'\s+Max value: 20000\.0\n', sim), sim
-        assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
-                         r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
-    on_both(graphs, check)
-
-
-def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
-    def check(graph):
-        # the four rejected values side by side (a rejection changes nothing), then an accepted one and its get
-        unreachable, wrong_type, out_of_range, open_end = ((r.stdout + r.stderr).strip() for r in graph.clis(
-            ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon')))
-        # the planner refuses a circle it cannot reach and says why: the point and the reachable band
-        assert unreachable.startswith('Setting parameter failed:'), unreachable   # (ros2 param set: on stderr)
-        assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
-            unreachable
-        assert wrong_type.startswith('Setting parameter failed:'), wrong_type
-        if graph.backend == 'dds':   # rclpy refuses a wrong type itself, before our callback, naming no parameter
-            assert 'damping_ratio' in wrong_type, wrong_type
-        else:
-            assert 'Wrong parameter type' in wrong_type, wrong_type
-        # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
-        assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
-        if graph.backend == 'dds':
-            assert '7.0 outside 0..5' in out_of_range, out_of_range
-        else:   # rclpy applies the descriptor itself, before our callback, in its own words
-            assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
-        # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
-        assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
-        accepted = graph.cli('param', 'set', '/trajectory_planner', 'circle.period_s', '12.5', '--no-daemon')
-        assert (accepted.stdout + accepted.stderr).strip() == 'Set parameter successful'
-        after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
-        assert after == 'Double value is: 12.5', after
-    on_both(graphs, check)
-
-
-# ---------------------------------------------------------------- a target pose from the command line
-def test_topic_pub_target_pose_moves_the_servo(graphs):
-    from vsa_cubebot_control.transport import QoS, create_transport
-    from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
-
-    def check(graph):
-        poses, commands = [], []
-        with DDS_SETUP_LOCK:
-            probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
-            probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
-            probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
-        try:
-            assert probe.spin_until(lambda: len(poses) > 20 and len(commands) > 20, 30), 'no pose / commands'
-            start = poses[-1].pose
-            tau_before = list(commands[-1].data)
-            target = {'header': {'frame_id': 'base_link'},
-                      'pose': {'position': {'x': start.position.x + 0.05, 'y': start.position.y, 'z': start.position.z},
-                               'orientation': {'x': start.orientation.x, 'y': start.orientation.y,
-                                               'z': start.orientation.z, 'w': start.orientation.w}}}
-            # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
-            # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
-            # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
-            pub = Ros2Call('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3',
-                           '/cartesian_stiffness_servo/target_pose', 'geometry_msgs/msg/PoseStamped',
-                           yaml.safe_dump(target, default_flow_style=True).strip(), domain=graph.domain)
-
-            def moved():
-                return poses[-1].pose.position.x - start.position.x > 0.02
-            n0 = len(poses)
-            ok = probe.spin_until(lambda: moved() and pub.done(), 90)
-            pub.result(timeout=30)
-            assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
-                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since)')
-            tau_after = list(commands[-1].data)
-            assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
-                (tau_before, tau_after)
-        finally:
-            with DDS_SETUP_LOCK:
-                probe.shutdown()
-    # one graph after the other: with both servo loops and their probes at once, a loaded 2-core machine
-    # stalled the rclpy loop (no pose for 2 minutes) in one run
-    for backend, graph in graphs.items():
-        on_both({backend: graph}, check)
-
-
+# The two tests without a graph come first: the module's graphs start with the first test that
+# uses them and run until the module ends.
 # ---------------------------------------------------------------- USER_DATA next to a real rclpy node
 RCLPY_NODE = '''
 import rclpy, sys, time
@@ -514,6 +333,235 @@ def test_lopsided_discovery_with_the_real_rmw_loses_no_reply_and_does_without_th
     assert without['lost'] >= without['lopsided'] == without['dropped'], without   # each one lost
 
 
+# ---------------------------------------------------------------- graph listings
+def test_node_topic_and_service_lists(graphs):
+    def check(graph):
+        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t', '--no-daemon'),
+                                                          ('service', 'list', '-t', '--no-daemon')))
+        listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
+        for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
+                             '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
+                             '/cartesian_stiffness_servo/current_pose': 'geometry_msgs/msg/PoseStamped',
+                             '/cartesian_stiffness_servo/target_pose': 'geometry_msgs/msg/PoseStamped',
+                             '/circle/equilibrium_trajectory': 'trajectory_msgs/msg/JointTrajectory',
+                             '/circle/desired_path': 'nav_msgs/msg/Path',
+                             '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}.items():
+            assert listed.get(topic) == type_, f'{topic}: ros2 topic list -t says {listed.get(topic)!r}\n{topics}'
+        srv = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', services, re.M))
+        for node in NODES:
+            for name in PARAM_SERVICES:
+                kind = ''.join(p.capitalize() for p in name.split('_'))
+                assert srv.get(f'/{node}/{name}') == f'rcl_interfaces/srv/{kind}', f'/{node}/{name} missing:\n{services}'
+    on_both(graphs, check)
+
+
+def test_topic_echo_joint_states_once(graphs):
+    def check(graph):
+        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length').stdout
+        msg = yaml.safe_load(out.split('\n---')[0])
+        assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
+        assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
+        assert msg['header']['stamp']['sec'] > 1_600_000_000  # wall time of this run, not zero
+    on_both(graphs, check)
+
+
+def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
+    """``ros2 topic hz`` of the servo's pose stream vs. our own dds subscriber on the same topic, over
+    the same seconds: hz's last average covers every message since its first one (which came at most
+    about 1 s before its first line), ours the stamps from 0.5 s before hz's first line to its last."""
+    from vsa_cubebot_control.transport import QoS, create_transport
+    from vsa_cubebot_control.transport.messages import PoseStamped
+
+    def check(graph):
+        stamps = []
+        with DDS_SETUP_LOCK:
+            probe = create_transport('hz_probe', backend='dds', domain_id=graph.domain)
+            probe.create_subscription(PoseStamped, HZ_TOPIC, lambda m: stamps.append(time.monotonic()), QoS.STREAM)
+        try:
+            assert probe.spin_until(lambda: len(stamps) > 1, 60), 'no pose from the servo'
+            graph.start_hz()
+
+            def averages():
+                return [t for t, line in graph.hz_lines if 'average rate' in line]
+            # hz's first average (it starts slowly on a loaded machine), then 4 s of them
+            probe.spin_until(lambda: averages() and averages()[-1] > averages()[0] + 4.0, 120)
+        finally:
+            err = graph.stop_hz()
+            with DDS_SETUP_LOCK:
+                probe.shutdown()
+        out = ''.join(line for _t, line in graph.hz_lines)
+        assert_no_rmw_warnings(err, 'ros2 topic hz')
+        rates = [(t, float(r)) for t, line in graph.hz_lines for r in re.findall(r'average rate: ([0-9.]+)', line)]
+        assert len(rates) > 1, f'ros2 topic hz printed no rates:\n{out[-1000:]}\n{err[-1000:]}'
+        (t_first, _), (t_last, theirs) = rates[0], rates[-1]
+        span = [s for s in stamps if t_first - 0.5 <= s <= t_last]
+        ours = (len(span) - 1) / (span[-1] - span[0])
+        assert ours > 1, f'the servo published its pose at only {ours:.1f} Hz'
+        assert 0.6 * ours < theirs < 1.4 * ours, f'ros2 topic hz says {theirs:.1f} Hz, our subscriber {ours:.1f} Hz'
+    on_both(graphs, check)
+
+
+RCLPY_GRAPH_QOS = '''
+import json, sys, time
+import rclpy
+rclpy.init()
+node = rclpy.create_node('qos_inspector')
+topics = sys.argv[1:]
+found = {}
+end = time.monotonic() + 60
+while time.monotonic() < end and len(found) < len(topics):
+    rclpy.spin_once(node, timeout_sec=0.2)
+    for t in topics:
+        infos = node.get_publishers_info_by_topic(t)
+        if infos:
+            found[t] = [[i.node_name, i.topic_type, i.qos_profile.reliability.name, i.qos_profile.durability.name,
+                         i.qos_profile.history.name, i.qos_profile.depth] for i in infos]
+print(json.dumps(found))
+'''
+
+
+def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graphs):
+    """rclpy's graph API (rmw_cyclonedds) on every documented topic our three nodes publish: type,
+    node and QoS exactly as the topic's msg_docs page states."""
+    pages = {}
+    for page in (REPO / 'msg_docs').glob('*.md'):
+        text = page.read_text()
+        topic = re.search(r'^# `([^`]+)`', text, re.M)
+        qos = re.search(r'\*\*QoS:\*\* .*?: (RELIABLE|BEST_EFFORT), (VOLATILE|TRANSIENT_LOCAL), KEEP_LAST (\d+)', text)
+        type_ = re.search(r'\*\*Type:\*\* `([^`]+)`', text)
+        if topic and qos and type_:
+            pages[topic.group(1)] = (type_.group(1), qos.group(1), qos.group(2), int(qos.group(3)))
+    expected_publishers = {'/joint_states': 'torque_arm_sim', '/effort_controller/commands': 'cartesian_stiffness_servo',
+                           '/cartesian_stiffness_servo/current_pose': 'cartesian_stiffness_servo',
+                           '/cartesian_stiffness_servo/commanded_wrench': 'cartesian_stiffness_servo',
+                           '/circle/equilibrium_trajectory': 'trajectory_planner',
+                           '/circle/desired_path': 'trajectory_planner'}
+
+    def check(graph):
+        res = subprocess.run([sys.executable, '-c', RCLPY_GRAPH_QOS, *expected_publishers], capture_output=True,
+                             text=True, timeout=120, env=ros2_env(graph.domain))
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert_no_rmw_warnings(res.stderr, 'rclpy graph query')
+        found = json.loads(res.stdout.strip().splitlines()[-1])
+        for topic, node in expected_publishers.items():
+            type_, reliability, durability, depth = pages[topic]
+            if (reliability, durability) == ('RELIABLE', 'VOLATILE'):   # msg_docs/README: publishers keep >= 1000
+                depth = max(depth, 1000)
+            assert found.get(topic) == [[node, type_, reliability, durability, 'KEEP_LAST', depth]], \
+                (topic, found.get(topic))
+    on_both(graphs, check)
+
+
+# ---------------------------------------------------------------- parameters
+def test_param_list_get_describe(graphs):
+    def check(graph):
+        listed, got, described, sim = (r.stdout for r in graph.clis(
+            ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
+            ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
+            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
+            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon')))
+        names = set(listed.split())
+        assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
+        # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
+        assert got.strip() == ("String values are: ['joint1', 'joint2', 'joint3', 'joint4', 'joint5', 'joint6', "
+                               "'joint7']"), got
+        assert re.search(r'Parameter name: damping_ratio\n\s+Type: double\n\s+Description: .*\(0, 5\]', described), \
+            described
+        assert re.search(r'Parameter name: arm\n\s+Type: string\n(.*\n)*?\s+Read only: true', described), described
+        # the ranges of servo/parameters.py as FloatingPointRange / IntegerRange
+        assert re.search(r'Parameter name: damping_ratio\n(.*\n)*?\s+Min value: 0\.0\n\s+Max value: 5\.0\n',
+                         described), described
+        assert re.search(r'Parameter name: publish_divider\n\s+Type: integer\n(.*\n)*?\s+Min value: 1\n'
+                         r'\s+Max value: 1000000\n', described), described
+        # torque_arm_sim's table: [1000, 20000] Hz, read-only; command_timeout (0, inf] s, the open end in the text
+        assert re.search(r'Parameter name: physics_rate_hz\n(.*\n)*?\s+Read only: true\n(.*\n)*?\s+Min value: 1000\.0\n'
+                         r'\s+Max value: 20000\.0\n', sim), sim
+        assert re.search(r'Parameter name: command_timeout\n\s+Type: double\n\s+Description: .*\(s, in \(0, inf\]\)\n'
+                         r'(.*\n)*?\s+Min value: 0\.0\n\s+Max value: inf\n', sim), sim
+    on_both(graphs, check)
+
+
+def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
+    def check(graph):
+        # the four rejected values and an accepted one (another parameter) side by side: a rejection
+        # changes nothing; then the accepted one's get
+        unreachable, wrong_type, out_of_range, open_end, accepted = ((r.stdout + r.stderr).strip() for r in graph.clis(
+            ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon'),
+            ('param', 'set', '/trajectory_planner', 'circle.period_s', '12.5', '--no-daemon')))
+        # the planner refuses a circle it cannot reach and says why: the point and the reachable band
+        assert unreachable.startswith('Setting parameter failed:'), unreachable   # (ros2 param set: on stderr)
+        assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
+            unreachable
+        assert wrong_type.startswith('Setting parameter failed:'), wrong_type
+        if graph.backend == 'dds':   # rclpy refuses a wrong type itself, before our callback, naming no parameter
+            assert 'damping_ratio' in wrong_type, wrong_type
+        else:
+            assert 'Wrong parameter type' in wrong_type, wrong_type
+        # outside the descriptor's FloatingPointRange (the table's): refused by the transport, naming the bounds
+        assert out_of_range.startswith('Setting parameter failed:') and 'damping_ratio' in out_of_range, out_of_range
+        if graph.backend == 'dds':
+            assert '7.0 outside 0..5' in out_of_range, out_of_range
+        else:   # rclpy applies the descriptor itself, before our callback, in its own words
+            assert re.search(r'out of range\s+Min: 0\.0, Max: 5\.0', out_of_range), out_of_range
+        # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
+        assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
+        assert accepted == 'Set parameter successful', accepted
+        after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
+        assert after == 'Double value is: 12.5', after
+    on_both(graphs, check)
+
+
+# ---------------------------------------------------------------- a target pose from the command line
+def test_topic_pub_target_pose_moves_the_servo(graphs):
+    from vsa_cubebot_control.transport import QoS, create_transport
+    from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
+
+    def check(graph):
+        poses, commands = [], []
+        with DDS_SETUP_LOCK:
+            probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
+            probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
+            probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
+        try:
+            assert probe.spin_until(lambda: len(poses) > 10 and len(commands) > 20, 30), 'no pose / commands'
+            start = poses[-1].pose
+            tau_before = list(commands[-1].data)
+            target = {'header': {'frame_id': 'base_link'},
+                      'pose': {'position': {'x': start.position.x + 0.05, 'y': start.position.y, 'z': start.position.z},
+                               'orientation': {'x': start.orientation.x, 'y': start.orientation.y,
+                                               'z': start.orientation.z, 'w': start.orientation.w}}}
+            # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
+            # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
+            # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
+            pub = Ros2Call('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3',
+                           '/cartesian_stiffness_servo/target_pose', 'geometry_msgs/msg/PoseStamped',
+                           yaml.safe_dump(target, default_flow_style=True).strip(), domain=graph.domain)
+
+            def moved():
+                return poses[-1].pose.position.x - start.position.x > 0.02
+            n0 = len(poses)
+            ok = probe.spin_until(lambda: moved() and pub.done(), 90)
+            pub.result(timeout=30)
+            assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
+                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since)')
+            tau_after = list(commands[-1].data)
+            assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
+                (tau_before, tau_after)
+        finally:
+            with DDS_SETUP_LOCK:
+                probe.shutdown()
+    # one graph after the other: with both servo loops and their probes at once, a loaded 2-core machine
+    # stalled the rclpy loop (no pose for 2 minutes) in one run. The rclpy graph first: no later test
+    # uses it, and its nodes (the sim's 1 kHz rclpy timer: half a core) stop at once
+    for backend in sorted(graphs, key=lambda b: b != 'ros'):
+        on_both({backend: graphs[backend]}, check)
+        if backend == 'ros':
+            graphs.stop('ros')
+
+
 # ---------------------------------------------------------------- bags between rosbag2 and us
 def our_cli(*args, domain: int, timeout: float = 120.0) -> subprocess.CompletedProcess:
     res = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.cli', *map(str, args)], capture_output=True,
@@ -571,7 +619,8 @@ class Listener:
 @pytest.fixture(scope='module')
 def bags(graphs, tmp_path_factory):
     """Two short recordings of the running dds graph, made side by side: ``ours`` by our own recorder
-    (``vsa-cubebot record``) and ``rosbag2`` by ``ros2 bag record -s mcap`` (a folder)."""
+    (``vsa-cubebot record``) and ``rosbag2`` by ``ros2 bag record -s mcap`` (a folder). The bag tests
+    need nothing else of the graphs and come last in this module: the dds graph stops here."""
     graph = graphs['dds']
     if isinstance(graph, Exception):
         raise graph
@@ -585,6 +634,7 @@ def bags(graphs, tmp_path_factory):
                             ready="Subscribed to topic '/joint_states'", cwd=theirs)]
         for future in made:
             future.result()
+    graphs.stop('dds')
     return {'ours': ours, 'rosbag2': theirs / 'rosbag2_run'}
 
 

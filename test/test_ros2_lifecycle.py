@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2, ros2_env
+from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2_env
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -52,9 +52,11 @@ def test_lifecycle_mirrors_have_the_installed_type_hashes_and_texts():
             assert services.service_type(ros_type).type_hash() == hashes[ros_type], ros_type
             for part in ('Request', 'Response', 'Event'):
                 assert m.type_hash(f'{ros_type}_{part}') == hashes[f'{ros_type}_{part}'], (ros_type, part)
-    # the service texts as `ros2 interface show` prints them (no comments): request --- response
+    # the service texts as `ros2 interface show` prints them (no comments): request --- response; the
+    # four calls side by side (each one mostly starts ros2)
+    shown_by = {t: Ros2Call('interface', 'show', '--no-comments', t, domain=0) for t in LIFECYCLE_SERVICES}
     for ros_type in LIFECYCLE_SERVICES:
-        shown = ros2('interface', 'show', '--no-comments', ros_type, domain=0).stdout
+        shown = shown_by[ros_type].result(timeout=120).stdout
         top = [line.split('#', 1)[0].strip() for line in shown.splitlines() if not line.startswith('\t')]
         top = [line for line in top if line]
         request, response = ' '.join(top).split('---')
@@ -112,12 +114,14 @@ NO_TRANSITION_S = 60.0
 
 def managed_nodes() -> dict:
     # the sim brakes until the first command; a generous command timeout keeps a loaded machine's
-    # hiccups from dropping the arm between commands; joint states and commands at 100 Hz (the
-    # lifecycle does not depend on the rate) leave the CLI calls CPU on 2 shared cores
+    # hiccups from dropping the arm between commands, and a 0.5 s stale timeout keeps them from
+    # making the servo refuse activate ("the last joint state arrived ... ago"); joint states and
+    # commands at 100 Hz, the bridge's commands at 20 Hz (the lifecycle does not depend on the
+    # rates) leave the CLI calls CPU on 2 shared cores
     return {'torque_arm_sim': ('dds', ['--ros-args', '-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=100.0']),
             'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
-                                          '-p', 'rate_hz:=100.0'],
-            'module_bridge': ['--ros-args', '-p', 'autostart:=false']}
+                                          '-p', 'rate_hz:=100.0', '-p', 'stale_timeout:=0.5'],
+            'module_bridge': ['--ros-args', '-p', 'autostart:=false', '-p', 'rate_hz:=20.0']}
 
 
 class Probe:
@@ -211,7 +215,13 @@ class Managed:
 
 
 def wait_listed(g: Managed) -> str:
-    """``ros2 lifecycle nodes`` until it lists both managed nodes; its last output."""
+    """Until the probes see both managed nodes' transition_event publishers (in process: no CLI
+    start-up per try), then ``ros2 lifecycle nodes`` until it lists both; its last output."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all(probe.t.get_publishers_qos(f'{node}/transition_event')
+                                                  for node, probe in g.probes.items()):
+        g.nodes.check_alive()
+        g.probes[SERVO].t.spin_once(0.1)
     deadline = time.monotonic() + 120
     nodes = ''
     while time.monotonic() < deadline:
