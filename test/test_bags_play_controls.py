@@ -317,10 +317,19 @@ def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
         assert response.strip() == m.definition(f'{ros_type}_Response').strip(), ros_type
 
 
+def _call_args(service, srv, request='{}'):
+    return 'service', 'call', f'/vsa_cubebot_player/{service}', f'rosbag2_interfaces/srv/{srv}', request
+
+
 def _call(domain, service, srv, request='{}'):
-    res = ros2('service', 'call', f'/vsa_cubebot_player/{service}', f'rosbag2_interfaces/srv/{srv}',
-               request, domain=domain, timeout=60)
+    res = ros2(*_call_args(service, srv, request), domain=domain, timeout=60)
     return res.stdout.split('response:', 1)[-1].strip()
+
+
+def _calls(domain, *calls):
+    """Independent ``ros2 service call``s side by side; their responses in order."""
+    started = [Ros2Call(*_call_args(*call), domain=domain) for call in calls]
+    return [c.result(timeout=60).stdout.split('response:', 1)[-1].strip() for c in started]
 
 
 def _services_drive_a_player(tmp_path, transport):
@@ -337,13 +346,14 @@ def _services_drive_a_player(tmp_path, transport):
         while 'paused (space' not in player.stderr.readline():  # services are up once this is printed
             assert time.monotonic() < deadline and player.poll() is None, 'the player did not start'
         assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
-        assert 'success=True' in _call(domain, 'play_next', 'PlayNext')
-        assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 8.0}')
-        assert 'rate=8.0' in _call(domain, 'get_rate', 'GetRate')
-        assert 'success=False' in _call(domain, 'set_rate', 'SetRate', '{rate: -1.0}')
-        assert 'success=False' in _call(domain, 'seek', 'Seek', '{time: {sec: 99, nanosec: 0}}')  # past the end
+        # play_next and two refused requests (a refusal changes nothing) side by side
+        next_, bad_rate, past_end = _calls(domain, ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
+                                           ('seek', 'Seek', '{time: {sec: 99, nanosec: 0}}'))
+        assert 'success=True' in next_ and 'success=False' in bad_rate and 'success=False' in past_end, \
+            (next_, bad_rate, past_end)
         assert 'success=True' in _call(domain, 'seek', 'Seek', '{time: {sec: 10, nanosec: 0}}')   # 1 s before the end
         assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 0.01}')  # 0.5 s per message
+        assert 'rate=0.01' in _call(domain, 'get_rate', 'GetRate')
         _call(domain, 'toggle_paused', 'TogglePaused')
         assert 'paused=False' in _call(domain, 'is_paused', 'IsPaused')
         _call(domain, 'pause', 'Pause')

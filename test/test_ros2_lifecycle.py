@@ -1,8 +1,9 @@
 """``ros2 lifecycle`` (real ros2cli on rmw_cyclonedds_cpp) against our managed nodes, on both backends.
 
 cartesian_stiffness_servo and module_bridge run as separate processes with ``autostart:=false``
-on the backend under test (torque_arm_sim feeds the servo joint states, on dds for both: its
-backend is not what is tested here, and on rclpy its 1 kHz timer takes half a core);
+on the backend under test (the servo's joint states come from this process: the K-1607 at rest,
+as torque_arm_sim's braked start gave them; no physics is tested here, and a sim process per
+graph, its 1 kHz physics timer, took a fifth of a core on dds and half a core on rclpy);
 ``ros2 lifecycle nodes / get / list / set`` drive them through every primary state while dds
 probes record the servo's torque commands and both nodes' ``~/transition_event`` topics. Both
 backends' graphs, and the servo's and the bridge's transitions, run side by side (each CLI call
@@ -15,6 +16,7 @@ transition tables and the endpoint types, and the lifecycle_msgs mirrors are com
 import json
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -113,15 +115,44 @@ NO_TRANSITION_S = 60.0
 
 
 def managed_nodes() -> dict:
-    # the sim brakes until the first command; a generous command timeout keeps a loaded machine's
-    # hiccups from dropping the arm between commands, and a 0.5 s stale timeout keeps them from
-    # making the servo refuse activate ("the last joint state arrived ... ago"); joint states and
-    # commands at 100 Hz, the bridge's commands at 20 Hz (the lifecycle does not depend on the
-    # rates) leave the CLI calls CPU on 2 shared cores
-    return {'torque_arm_sim': ('dds', ['--ros-args', '-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=100.0']),
-            'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
+    # a 0.5 s stale timeout keeps a loaded machine's hiccups from making the servo refuse activate
+    # ("the last joint state arrived ... ago"); joint states and commands at 100 Hz, the bridge's
+    # commands at 20 Hz (the lifecycle does not depend on the rates) leave the CLI calls CPU on 2 shared cores
+    return {'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
                                           '-p', 'rate_hz:=100.0', '-p', 'stale_timeout:=0.5'],
             'module_bridge': ['--ros-args', '-p', 'autostart:=false', '-p', 'rate_hz:=20.0']}
+
+
+class JointStateFeed:
+    """``/joint_states`` at 100 Hz (stream QoS, stamped with wall time) from a thread of this process:
+    the K-1607 at rest in torque_arm_sim's start configuration ('figure3'), as the braked sim sent them."""
+
+    def __init__(self, domain: int) -> None:
+        from vsa_cubebot_control.arm_setup import load_arm
+        from vsa_cubebot_control.transport import QoS, create_transport
+        from vsa_cubebot_control.transport.messages import Header, JointState, Time
+        arm = load_arm('k1607')
+        q = [float(v) for v in arm.configurations['figure3']]
+        self._msg = lambda ns: JointState(header=Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)),
+                                          name=list(arm.robot.joint_names), position=q, velocity=[0.0] * len(q),
+                                          effort=[0.0] * len(q))
+        self.t = create_transport('joint_state_feed', backend='dds', domain_id=domain)
+        self._pub = self.t.create_publisher(JointState, '/joint_states', QoS.STREAM)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self._pub.publish(self._msg(time.time_ns()))
+            next_t = max(next_t + 0.01, time.monotonic() - 0.1)   # 100 Hz; after a stall no burst
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+        self.t.shutdown()
 
 
 class Probe:
@@ -153,14 +184,15 @@ class Probe:
 
 
 class Managed:
-    """torque_arm_sim + cartesian_stiffness_servo + module_bridge (autostart off) on one backend, a
-    probe per managed node, and the ros2 CLI on their domain."""
+    """cartesian_stiffness_servo + module_bridge (autostart off) on one backend, the servo's joint
+    states, a probe per managed node, and the ros2 CLI on their domain."""
 
     def __init__(self, backend: str):
         self.backend = backend
         self.nodes = NodeGroup(backend, managed_nodes())
         self.domain = self.nodes.domain
         self.probes = {node: Probe(self.domain, node) for node in (SERVO, BRIDGE)}
+        self.feed = JointStateFeed(self.domain)
         self.lost_replies = []
 
     def calls(self, probe, *calls, timeout=120.0):
@@ -209,6 +241,7 @@ class Managed:
         raise AssertionError(f'{self.backend}: ros2 lifecycle set {node} {label} never reached {goal}')
 
     def close(self):
+        self.feed.close()
         for probe in self.probes.values():
             probe.t.shutdown()
         return self.nodes.close()
@@ -337,7 +370,7 @@ def backend(request):
 
 def test_ros2_lifecycle_nodes_lists_the_managed_nodes_only(runs, backend):
     nodes = runs[(backend, 'nodes')].result()
-    assert set(nodes.split()) == {SERVO, BRIDGE}, nodes   # not torque_arm_sim
+    assert set(nodes.split()) == {SERVO, BRIDGE}, nodes   # not the probes and the feed (unmanaged dds nodes)
     services = runs[(backend, 'servo')].result()['services']
     for name, kind in (('change_state', 'ChangeState'), ('get_state', 'GetState'),
                        ('get_available_states', 'GetAvailableStates'),
