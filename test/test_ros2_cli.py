@@ -31,13 +31,15 @@ from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
 NODES = ('trajectory_planner', 'torque_arm_sim', 'cartesian_stiffness_servo')
-#: the servo loop at a 100 Hz state rate with 0.5 s stale timeouts: at the 1 kHz defaults a loaded
-#: 2-core machine stalls the loop past the servo's 50 ms stale timeout, the servo holds, and a target
-#: pose from `ros2 topic pub` moved nothing (the CLI sees the same topics); no check here depends on
-#: the rate, and every subscriber of the stream (the servo, ``ros2 topic hz``, the probes and the
-#: recorders) costs CPU per message
+#: the servo loop at a 100 Hz state rate with a 0.5 s stale timeout and the sim's command timeout at
+#: 2 s: at the 1 kHz defaults a loaded 2-core machine stalls the loop past the servo's 50 ms stale
+#: timeout, the servo holds, and a target pose from `ros2 topic pub` moved nothing; with a 0.5 s
+#: command timeout a stall of the rclpy servo made the sim apply zero torque, the arm fell until
+#: joint6 was 3.6 rad past its limit, and the servo stayed in its fallback (the CLI sees the same
+#: topics). No check here depends on the rate, and every subscriber of the stream (the servo,
+#: ``ros2 topic hz``, the probes and the recorders) costs CPU per message
 NODE_ARGS = {'trajectory_planner': ['--params-file', str(REPO / 'config' / 'circle_drawing.yaml')],
-             'torque_arm_sim': ['--ros-args', '-p', 'command_timeout:=0.5', '-p', 'publish_rate_hz:=100.0'],
+             'torque_arm_sim': ['--ros-args', '-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=100.0'],
              'cartesian_stiffness_servo': ['--ros-args', '-p', 'stale_timeout:=0.5']}
 #: a topic each node of NODES publishes: the graph is up once all three have a publisher
 NODE_TOPICS = {'trajectory_planner': '/circle/desired_path', 'torque_arm_sim': '/joint_states',
@@ -70,25 +72,30 @@ class Graph:
     def start_hz(self) -> None:
         """``ros2 topic hz`` of the servo's pose stream from now on (averaging over all it receives);
         each stdout line with the time it was read."""
-        self.hz_lines = []
-        self.hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000'], env=ros2_env(self.domain),
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
-        hz = self.hz
-        threading.Thread(target=lambda: self.hz_lines.extend((time.monotonic(), line) for line in hz.stdout),
-                         daemon=True).start()
+        self.hz_lines, self._hz_err = [], []
+        self.hz = hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000'],
+                                        env=ros2_env(self.domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                        text=True, stdin=subprocess.DEVNULL)
+        self._hz_readers = [threading.Thread(target=lambda: self.hz_lines.extend((time.monotonic(), line)
+                                                                                 for line in hz.stdout), daemon=True),
+                            threading.Thread(target=lambda: self._hz_err.append(hz.stderr.read()), daemon=True)]
+        for reader in self._hz_readers:
+            reader.start()
 
     def stop_hz(self) -> str:
-        """Stop ``ros2 topic hz`` (SIGINT) and return its stderr."""
+        """Stop ``ros2 topic hz`` (SIGINT; killed after 20 s) and return its stderr."""
         if self.hz is None:
             return ''
         self.hz.send_signal(signal.SIGINT)
         try:
-            _, err = self.hz.communicate(timeout=20)
+            self.hz.wait(timeout=20)
         except subprocess.TimeoutExpired:
             self.hz.kill()
-            _, err = self.hz.communicate()
+            self.hz.wait()
+        for reader in self._hz_readers:
+            reader.join(10)
         self.hz = None
-        return err
+        return ''.join(self._hz_err)
 
     def close(self) -> dict:
         self.closed = True
@@ -517,14 +524,19 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
 # ---------------------------------------------------------------- a target pose from the command line
 def test_topic_pub_target_pose_moves_the_servo(graphs):
     from vsa_cubebot_control.transport import QoS, create_transport
-    from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
+    from vsa_cubebot_control.transport.messages import DiagnosticArray, Float64MultiArray, PoseStamped
 
     def check(graph):
-        poses, commands = [], []
+        poses, commands, diag = [], [], {}
+
+        def on_diag(msg):   # the nodes' last status, for the failure message
+            for status in msg.status:
+                diag[status.name] = (status.message, {kv.key: kv.value for kv in status.values})
         with DDS_SETUP_LOCK:
             probe = create_transport('pose_probe', backend='dds', domain_id=graph.domain)
             probe.create_subscription(PoseStamped, '/cartesian_stiffness_servo/current_pose', poses.append, QoS.STREAM)
             probe.create_subscription(Float64MultiArray, '/effort_controller/commands', commands.append, QoS.STREAM)
+            probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, QoS.STREAM)
         try:
             assert probe.spin_until(lambda: len(poses) > 10 and len(commands) > 20, 30), 'no pose / commands'
             start = poses[-1].pose
@@ -546,7 +558,8 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
             ok = probe.spin_until(lambda: moved() and pub.done(), 90)
             pub.result(timeout=30)
             assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
-                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since)')
+                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since); '
+                                                       f'diagnostics: {str(diag)[:3000]}')
             tau_after = list(commands[-1].data)
             assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
                 (tau_before, tau_after)
