@@ -1,8 +1,9 @@
 """``ros2 lifecycle`` (real ros2cli on rmw_cyclonedds_cpp) against our managed nodes, on both backends.
 
 cartesian_stiffness_servo and module_bridge run as separate processes with ``autostart:=false``
-on the backend under test (torque_arm_sim feeds the servo joint states, on dds for both: its
-backend is not what is tested here, and on rclpy its 1 kHz timer takes half a core);
+on the backend under test (the servo's joint states come from this process: the K-1607 at rest,
+as torque_arm_sim's braked start gave them; no physics is tested here, and a sim process per
+graph, its 1 kHz physics timer, took a fifth of a core on dds and half a core on rclpy);
 ``ros2 lifecycle nodes / get / list / set`` drive them through every primary state while dds
 probes record the servo's torque commands and both nodes' ``~/transition_event`` topics. Both
 backends' graphs, and the servo's and the bridge's transitions, run side by side (each CLI call
@@ -15,13 +16,14 @@ transition tables and the endpoint types, and the lifecycle_msgs mirrors are com
 import json
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
-from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2, ros2_env
+from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2_env
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -52,9 +54,11 @@ def test_lifecycle_mirrors_have_the_installed_type_hashes_and_texts():
             assert services.service_type(ros_type).type_hash() == hashes[ros_type], ros_type
             for part in ('Request', 'Response', 'Event'):
                 assert m.type_hash(f'{ros_type}_{part}') == hashes[f'{ros_type}_{part}'], (ros_type, part)
-    # the service texts as `ros2 interface show` prints them (no comments): request --- response
+    # the service texts as `ros2 interface show` prints them (no comments): request --- response; the
+    # four calls side by side (each one mostly starts ros2)
+    shown_by = {t: Ros2Call('interface', 'show', '--no-comments', t, domain=0) for t in LIFECYCLE_SERVICES}
     for ros_type in LIFECYCLE_SERVICES:
-        shown = ros2('interface', 'show', '--no-comments', ros_type, domain=0).stdout
+        shown = shown_by[ros_type].result(timeout=120).stdout
         top = [line.split('#', 1)[0].strip() for line in shown.splitlines() if not line.startswith('\t')]
         top = [line for line in top if line]
         request, response = ' '.join(top).split('---')
@@ -111,13 +115,44 @@ NO_TRANSITION_S = 60.0
 
 
 def managed_nodes() -> dict:
-    # the sim brakes until the first command; a generous command timeout keeps a loaded machine's
-    # hiccups from dropping the arm between commands; joint states and commands at 100 Hz (the
-    # lifecycle does not depend on the rate) leave the CLI calls CPU on 2 shared cores
-    return {'torque_arm_sim': ('dds', ['--ros-args', '-p', 'command_timeout:=2.0', '-p', 'publish_rate_hz:=100.0']),
-            'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
-                                          '-p', 'rate_hz:=100.0'],
-            'module_bridge': ['--ros-args', '-p', 'autostart:=false']}
+    # a 0.5 s stale timeout keeps a loaded machine's hiccups from making the servo refuse activate
+    # ("the last joint state arrived ... ago"); joint states and commands at 100 Hz, the bridge's
+    # commands at 20 Hz (the lifecycle does not depend on the rates) leave the CLI calls CPU on 2 shared cores
+    return {'cartesian_stiffness_servo': ['--ros-args', '-p', 'autostart:=false', '-p', 'trigger:=timer',
+                                          '-p', 'rate_hz:=100.0', '-p', 'stale_timeout:=0.5'],
+            'module_bridge': ['--ros-args', '-p', 'autostart:=false', '-p', 'rate_hz:=20.0']}
+
+
+class JointStateFeed:
+    """``/joint_states`` at 100 Hz (stream QoS, stamped with wall time) from a thread of this process:
+    the K-1607 at rest in torque_arm_sim's start configuration ('figure3'), as the braked sim sent them."""
+
+    def __init__(self, domain: int) -> None:
+        from vsa_cubebot_control.arm_setup import load_arm
+        from vsa_cubebot_control.transport import QoS, create_transport
+        from vsa_cubebot_control.transport.messages import Header, JointState, Time
+        arm = load_arm('k1607')
+        q = [float(v) for v in arm.configurations['figure3']]
+        self._msg = lambda ns: JointState(header=Header(stamp=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)),
+                                          name=list(arm.robot.joint_names), position=q, velocity=[0.0] * len(q),
+                                          effort=[0.0] * len(q))
+        self.t = create_transport('joint_state_feed', backend='dds', domain_id=domain)
+        self._pub = self.t.create_publisher(JointState, '/joint_states', QoS.STREAM)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            self._pub.publish(self._msg(time.time_ns()))
+            next_t = max(next_t + 0.01, time.monotonic() - 0.1)   # 100 Hz; after a stall no burst
+            self._stop.wait(max(0.0, next_t - time.monotonic()))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(10)
+        self.t.shutdown()
 
 
 class Probe:
@@ -149,14 +184,15 @@ class Probe:
 
 
 class Managed:
-    """torque_arm_sim + cartesian_stiffness_servo + module_bridge (autostart off) on one backend, a
-    probe per managed node, and the ros2 CLI on their domain."""
+    """cartesian_stiffness_servo + module_bridge (autostart off) on one backend, the servo's joint
+    states, a probe per managed node, and the ros2 CLI on their domain."""
 
     def __init__(self, backend: str):
         self.backend = backend
         self.nodes = NodeGroup(backend, managed_nodes())
         self.domain = self.nodes.domain
         self.probes = {node: Probe(self.domain, node) for node in (SERVO, BRIDGE)}
+        self.feed = JointStateFeed(self.domain)
         self.lost_replies = []
 
     def calls(self, probe, *calls, timeout=120.0):
@@ -205,13 +241,20 @@ class Managed:
         raise AssertionError(f'{self.backend}: ros2 lifecycle set {node} {label} never reached {goal}')
 
     def close(self):
+        self.feed.close()
         for probe in self.probes.values():
             probe.t.shutdown()
         return self.nodes.close()
 
 
 def wait_listed(g: Managed) -> str:
-    """``ros2 lifecycle nodes`` until it lists both managed nodes; its last output."""
+    """Until the probes see both managed nodes' transition_event publishers (in process: no CLI
+    start-up per try), then ``ros2 lifecycle nodes`` until it lists both; its last output."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all(probe.t.get_publishers_qos(f'{node}/transition_event')
+                                                  for node, probe in g.probes.items()):
+        g.nodes.check_alive()
+        g.probes[SERVO].t.spin_once(0.1)
     deadline = time.monotonic() + 120
     nodes = ''
     while time.monotonic() < deadline:
@@ -327,7 +370,7 @@ def backend(request):
 
 def test_ros2_lifecycle_nodes_lists_the_managed_nodes_only(runs, backend):
     nodes = runs[(backend, 'nodes')].result()
-    assert set(nodes.split()) == {SERVO, BRIDGE}, nodes   # not torque_arm_sim
+    assert set(nodes.split()) == {SERVO, BRIDGE}, nodes   # not the probes and the feed (unmanaged dds nodes)
     services = runs[(backend, 'servo')].result()['services']
     for name, kind in (('change_state', 'ChangeState'), ('get_state', 'GetState'),
                        ('get_available_states', 'GetAvailableStates'),
