@@ -283,8 +283,8 @@ def bootstrap_interval(num: list, den: list, stat, seed: int = 13) -> tuple:
     if values.size == 0:
         return float('nan'), float('nan')
     tail = (1.0 - BOOTSTRAP_LEVEL) / 2.0
-    lo, hi = np.quantile(values, [tail, 1.0 - tail])
-    return float(lo), float(hi)
+    # (no interpolation between order statistics: a resample without a miss in the echo's runs is inf)
+    return float(np.quantile(values, tail, method='lower')), float(np.quantile(values, 1.0 - tail, method='higher'))
 
 
 def uncertainty_lines(runs: dict, mode: str, tr: str, num: str) -> list:
@@ -297,7 +297,7 @@ def uncertainty_lines(runs: dict, mode: str, tr: str, num: str) -> list:
         lo, hi = bootstrap_interval(a, b, stat)
         finite = [v for v in per if np.isfinite(v)]
         med = f'{np.median(finite):.2f}' if finite else 'n/a'
-        lines.append(f'    {num}/echo {title}: per round {" ".join(f"{v:.2f}" for v in per)}; median {med}; '
+        lines.append(f'    {num}/echo {title}: per round {" ".join(f"{v:.2f}" if not np.isnan(v) else "0/0" for v in per)}; median {med}; '
                      f'bootstrap {100 * BOOTSTRAP_LEVEL:.0f}% interval of the pooled ratio over rounds '
                      f'[{lo:.2f}, {hi:.2f}]')
     return lines
