@@ -105,6 +105,23 @@ static void cross(const double *a, const double *b, double *out)
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
+/* dst = diag(M, M) src for a 6 x n Jacobian (row-major, linear rows on top): both 3-row blocks
+ * turned by the 3 x 3 M, whose element (i, k) is M[i * rs + k * cs] (rs, cs: its row and column
+ * strides, so a rotation's transpose or the rotation block of a 4 x 4 pose serve as they lie). */
+static void rotate_jacobian(const double *M, int rs, int cs, const double *src, double *dst, int n)
+{
+    for (int c = 0; c < n; c++)
+        for (int i = 0; i < 3; i++) {
+            double sl = 0.0, sa = 0.0;
+            for (int k = 0; k < 3; k++) {
+                sl += M[i * rs + k * cs] * src[k * n + c];
+                sa += M[i * rs + k * cs] * src[(3 + k) * n + c];
+            }
+            dst[i * n + c] = sl;
+            dst[(3 + i) * n + c] = sa;
+        }
+}
+
 /* y = A^T x for a row-major rows x cols A (x: rows, y: cols). */
 static void mat_t_vec(const double *A, const double *x, double *y, int rows, int cols)
 {
@@ -461,16 +478,7 @@ static void tool_kinematics(const Arg *DJ, const Arg *RP, const Arg *TP, int par
                 Jl[(3 + k) * n + c] = ang[k];
             }
         }
-        for (int c = 0; c < n; c++)
-            for (int i = 0; i < 3; i++) {
-                double sl = 0.0, sa = 0.0;
-                for (int k = 0; k < 3; k++) {
-                    sl += pre[i * 4 + k] * Jl[k * n + c];
-                    sa += pre[i * 4 + k] * Jl[(3 + k) * n + c];
-                }
-                J[i * n + c] = sl;
-                J[(3 + i) * n + c] = sa;
-            }
+        rotate_jacobian(pre, 4, 1, Jl, J, n);      /* the rotation block of the 4 x 4 pre-transform */
         for (int i = 0; i < 3; i++) {
             double s = 0.0;
             for (int k = 0; k < 3; k++)
@@ -892,16 +900,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
     double Je[6 * NMAX];
     if (tool_frame) {
-        for (int c = 0; c < n; c++)
-            for (int i = 0; i < 3; i++) {
-                double sl = 0.0, sa = 0.0;
-                for (int k = 0; k < 3; k++) {
-                    sl += R[k * 3 + i] * J[k * n + c];
-                    sa += R[k * 3 + i] * J[(3 + k) * n + c];
-                }
-                Je[i * n + c] = sl;
-                Je[(3 + i) * n + c] = sa;
-            }
+        rotate_jacobian(R, 1, 3, J, Je, n);         /* R^T: the Jacobian in tool axes */
     } else {
         memcpy(Je, J, sizeof(double) * 6 * n);
     }
