@@ -148,7 +148,6 @@ class CartesianStiffnessServoNode:
         self._cycle_us_max = 0.0
         self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(n, 0)]), data=[0.0] * n)
         self._cmd_dim = self._msg.layout.dim[0]   # its label names each command's source stamp
-        self._no_flags = getattr(self.servo, '_no_flags', None)   # the core's shared all-False joint flags
         self._zero3 = np.zeros(3)
         self._stale_timeout = float(values['stale_timeout'])
         self._max_future_ns = int(float(values['max_future_stamp']) * 1e9)
@@ -350,8 +349,8 @@ class CartesianStiffnessServoNode:
         with self._lock:                          # the bookkeeping comes after the command is out
             status = self.servo.status
             mode, reason = status.mode, status.reason
-            flags = status.saturated              # (the core's shared all-False flags in most cycles)
-            clamped, saturated = status.error_clamped, flags is not self._no_flags and bool(flags.any())
+            flags = status.saturated              # (in most cycles the core's shared all-False no_flags)
+            clamped, saturated = status.error_clamped, flags is not self.servo.no_flags and bool(flags.any())
         self.cycles += 1
         self.clamped_cycles += clamped
         self.saturated_cycles += saturated

@@ -150,7 +150,7 @@ class CompiledCycle:
     def _flags(self, mask: int, shared: bool = True) -> np.ndarray:
         """Per-joint flags of a bit mask (no bit set: the servo's shared read-only zeros if ``shared``)."""
         if not mask and shared:
-            return self.servo._no_flags
+            return self.servo.no_flags
         return np.array([bool(mask & b) for b in self._bits])
 
     def step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
@@ -264,8 +264,8 @@ class CompiledCycle:
                 st.joint_limits = jl.record_inside(self._flags(jl_mask, False) if jl_mask else None)
         if not ns.active and st.null_space_dropped:
             st.null_space_dropped = False
-        if not jl.active and st.joint_limits is not s._no_flags:
-            st.joint_limits = s._no_flags       # (switched off: no joint is held any more)
+        if not jl.active and st.joint_limits is not s.no_flags:
+            st.joint_limits = s.no_flags       # (switched off: no joint is held any more)
         if code == 11:
             law._count = 0 if recompute else count
             if recompute:
@@ -284,8 +284,8 @@ class CompiledCycle:
         if blend:
             return self._limit(s._blend(self._raw.copy(), t), t)     # (raw has the posture terms)
         st.blending = False
-        st.saturated = self._flags(sat) if sat else s._no_flags
-        st.rate_limited = self._flags(rate) if rate else s._no_flags
+        st.saturated = self._flags(sat) if sat else s.no_flags
+        st.rate_limited = self._flags(rate) if rate else s.no_flags
         s._last_raw = self._last_raw
         s._last_t = t
         s.tau = self._tau

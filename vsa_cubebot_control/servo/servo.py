@@ -253,14 +253,16 @@ class CartesianStiffnessServo:
         self._switch_pending = False
         self.status = ServoStatus(algorithm=self.law.name, saturated=np.zeros(n, bool),
                                   rate_limited=np.zeros(n, bool), joint_limits=np.zeros(n, bool))
+        #: read-only all-False per-joint flags: what status.saturated / rate_limited / joint_limits hold in
+        #: a fast-path cycle where no joint has the flag (one shared array: test ``flags is no_flags``)
+        self.no_flags = np.zeros(n, bool)
+        self.no_flags.flags.writeable = False
         if self.fast:
             self._servo = self._servo_fast
             self._limit = self._limit_fast
             self._friction_terms = _friction_terms(friction)
             self._last_tau_list: Optional[list] = None
             self._lists: Dict[int, tuple] = {}
-            self._no_flags = np.zeros(n, bool)
-            self._no_flags.flags.writeable = False          # shared by every cycle without a flag
         #: the compiled cycle (servo/kernel.py; ``kernel`` 'auto', 'compiled' or 'python'), None: Python
         self._compiled = compiled_cycle(self, kernel, self._friction_terms) if self.fast else None
         if self._compiled is not None:
@@ -953,8 +955,8 @@ class CartesianStiffnessServo:
                     sat_flags[i] = True
                 out.append(x if x - x == 0.0 else 0.0)
         status = self.status
-        status.saturated = self._no_flags if sat_flags is None else np.array(sat_flags)
-        status.rate_limited = self._no_flags if rate_flags is None else np.array(rate_flags)
+        status.saturated = self.no_flags if sat_flags is None else np.array(sat_flags)
+        status.rate_limited = self.no_flags if rate_flags is None else np.array(rate_flags)
         self._last_tau_list = out
         self.tau = np.array(out)
         self._last_t = t
