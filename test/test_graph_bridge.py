@@ -231,7 +231,7 @@ def test_lockstep_sim_counts_and_reports_the_steps_it_takes_without_a_command(en
             s = probe.last_diag('vsa_cube_sim: simulation')
             values = {kv.key: kv.value for kv in s.values} if s is not None else {}
             return int(values['timeout_steps']) if 'timeout_steps' in values else None
-        for _ in range(5):          # commands every 50 ms, within the timeout: no step without one
+        for _ in range(5):          # the sim starts: five commands 50 ms apart (within the timeout), a step each
             pub.publish(good)
             probe.wait(lambda: False, 0.05)
         assert probe.wait(lambda: timeout_steps() is not None, 20)
