@@ -10,6 +10,7 @@ the arm's self-motion; a fresh unfiltered far target is solved from the joint st
 """
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -23,7 +24,10 @@ from vsa_cubebot_control.servo.pose_error import pose_error
 from vsa_cubebot_control.servo.robot_model import Kinematics, transform
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 
-COMPILED = pytest.mark.skipif(not kernel_module.available(), reason='compiled servo kernel not built')
+#: a compiled-kernel test skips only where VSA_CUBEBOT_KERNEL=python asks for the Python cycle; a kernel
+#: that is not built fails it (make setup and colcon build it), as test_servo_fast_path does
+PYTHON_ASKED = os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python'
+COMPILED = pytest.mark.skipif(PYTHON_ASKED, reason=f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
 PATHS = ((True, 'compiled'), (True, 'python'), (False, 'auto'))
 
 
@@ -104,8 +108,10 @@ def test_q_d_moves_continuously_along_a_filtered_target(arm):
 @pytest.mark.parametrize('kernel', ['compiled', 'python'])
 @pytest.mark.parametrize('arm', sorted(ARMS))
 def test_a_fresh_far_target_is_solved_from_the_joint_state(arm, kernel):
-    if kernel == 'compiled' and not kernel_module.available():
-        pytest.skip('compiled servo kernel not built')
+    if kernel == 'compiled':
+        if PYTHON_ASKED:
+            pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
+        assert kernel_module.available(), kernel_module.IMPORT_ERROR
     setup = ARMS[arm]
     q = setup.configurations['figure3']
     s = _servo(setup, kernel=kernel)
