@@ -12,7 +12,13 @@ and per test file (this file is also a pytest plugin, ``-p bench_ros2_tests``, t
 test's CPU time: pytest's own and that of the processes reaped meanwhile, so a module's node
 processes count in the test whose teardown stops them).
 
-    bash tools/with_ros2.sh .venv/bin/python bench/bench_ros2_tests.py [PYTEST ARGS ...]   # or: make test-ros2-time
+On a machine without ROS 2 (CI) the test fixture ``../shared/ros2`` is set up once before the
+first test: unpacked, its venv made, its Python compiled. That counts too: the bench repeats it
+in a fresh cache folder (what a clean CI machine does; pip may use this machine's download cache)
+and adds it to the total that is held against the goal. ``--no-fixture-setup`` skips that step.
+
+    bash tools/with_ros2.sh .venv/bin/python bench/bench_ros2_tests.py [--no-fixture-setup] [PYTEST ARGS ...]
+    make test-ros2-time                                                   # the same, all ROS 2 tests
 """
 
 import os
@@ -59,9 +65,35 @@ def pytest_sessionfinish(session, exitstatus):
         atomic_write_text(path, ''.join(f'{name}\t{seconds:.3f}\n' for name, seconds in _cpu_per_test))
 
 
+def _fixture_setup_s():
+    """Wall seconds of a clean machine's one-time set-up of the ROS 2 test fixture (unpack, venv,
+    bytecode) in a fresh cache folder; None when no fixture is in use (a sourced ROS 2 or
+    /opt/ros/jazzy costs CI nothing)."""
+    activate = os.environ.get('VSA_ROS2_ACTIVATE_USED')
+    if not activate or not Path(activate).is_file():
+        return None
+    with tempfile.TemporaryDirectory(prefix='vsa-ros2-setup-') as cache:
+        env = {'PATH': '/usr/local/bin:/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/root'),
+               'TMPDIR': cache, 'VSA_ROS2_CACHE': cache, 'VSA_ROS2_ACTIVATE': activate}
+        print(f'timing a fresh set-up of the ROS 2 fixture {activate} in {cache} ...', flush=True)
+        t0 = time.monotonic()
+        done = subprocess.run(['bash', str(REPO / 'tools' / 'with_ros2.sh'), 'true'], env=env, cwd=REPO,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        seconds = time.monotonic() - t0
+    if done.returncode != 0 or 'test fixture' not in done.stdout:
+        print(f'the fixture set-up failed (exit {done.returncode}):\n{done.stdout}')
+        return float('nan')
+    return seconds
+
+
 def main(argv) -> int:
     if not os.environ.get('ROS_DISTRO'):   # source ROS 2 first (as make test does), else the tests skip
         return subprocess.call(['bash', str(REPO / 'tools' / 'with_ros2.sh'), sys.executable, *sys.argv])
+    setup_s = None
+    if '--no-fixture-setup' in argv:
+        argv = [a for a in argv if a != '--no-fixture-setup']
+    else:
+        setup_s = _fixture_setup_s()
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join([str(REPO), str(REPO / 'bench')] +
                                         [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
@@ -99,8 +131,15 @@ def main(argv) -> int:
     print(f'{"test file":<34} {"seconds":>8} {"CPU s":>8}')
     for name, seconds in sorted(per_file.items(), key=lambda kv: -kv[1]):
         print(f'{name:<34} {seconds:>8.1f} {cpu_per_file.get(name, float("nan")):>8.1f}')
-    print(f'{"sum of test durations":<34} {total:>8.1f}   goal <= {GOAL_S:.0f} s: {"met" if total <= GOAL_S else "NOT met"}'
-          f' ({total / GOAL_S:.2f}x the goal)')
+    if setup_s is None:
+        print(f'{"sum of test durations":<34} {total:>8.1f}   goal <= {GOAL_S:.0f} s: '
+              f'{"met" if total <= GOAL_S else "NOT met"} ({total / GOAL_S:.2f}x the goal; fixture set-up not counted)')
+    else:
+        added = total + setup_s
+        print(f'{"sum of test durations":<34} {total:>8.1f}')
+        print(f'{"one-time fixture set-up":<34} {setup_s:>8.1f}   (unpack, venv, bytecode in a fresh cache folder)')
+        print(f'{"what ROS 2 adds to CI":<34} {added:>8.1f}   goal <= {GOAL_S:.0f} s: '
+              f'{"met" if added <= GOAL_S else "NOT met"} ({added / GOAL_S:.2f}x the goal)')
     print(f'{"wall time of pytest -m ros2":<34} {wall:>8.1f}   (collection of the whole suite included; '
           f'pytest says {float(suite.get("time", 0)):.1f} s)')
     print(f'{"CPU time (user + sys)":<34} {cpu:>8.1f}   of pytest and every node / CLI process it started (the nodes\' loops: per second of wall time);'

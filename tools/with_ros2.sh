@@ -33,6 +33,7 @@ else
     set +u
     if source "$fixture"; then
       found="test fixture $(cd "$(dirname "$fixture")" && pwd)"
+      export VSA_ROS2_ACTIVATE_USED="$fixture"   # bench/bench_ros2_tests.py times a fresh set-up of it
     else
       echo "== with_ros2: $fixture could not be used (see its message above)"
     fi
