@@ -10,6 +10,8 @@ import os
 import random
 import re
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -81,13 +83,100 @@ def ros2_env(domain: int) -> dict:
 
 
 def ros2(*args, domain: int, timeout: float = 30.0, check: bool = True) -> subprocess.CompletedProcess:
-    """Run ``ros2 ARGS`` (no daemon where the verb takes it) on ``domain``; text CompletedProcess."""
+    """Run ``ros2 ARGS`` on ``domain``; text CompletedProcess. (Pass ``--no-daemon`` where the verb
+    takes it, unless the domain has a :class:`Ros2Daemon`.)"""
     res = subprocess.run(['ros2', *map(str, args)], capture_output=True, text=True,
                          timeout=timeout, env=ros2_env(domain))
     if check and res.returncode != 0:
         raise AssertionError(f'ros2 {" ".join(map(str, args))} exited {res.returncode}:\n'
                              f'{res.stdout[-2000:]}\n{res.stderr[-2000:]}')
     return res
+
+
+#: ros2cli's daemon of domain N serves XML-RPC on 127.0.0.1:(11511 + N) (ros2cli.daemon.get_port)
+DAEMON_BASE_PORT = 11511
+
+
+def daemon_pids(domain: int) -> list:
+    """PIDs of the ros2cli daemons of ``domain`` (their command line says ``ros2-daemon ...
+    --ros-domain-id N``; ros2cli starts them detached, so they are nobody's child here)."""
+    pids = []
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            argv = (entry / 'cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        if b'ros2-daemon' in argv and b'--ros-domain-id' in argv:
+            i = argv.index(b'--ros-domain-id')
+            if argv[i + 1:i + 2] == [str(domain).encode()]:
+                pids.append(int(entry.name))
+    return pids
+
+
+def _daemon_port_open(domain: int) -> bool:
+    with socket.socket() as s:
+        s.settimeout(1.0)
+        return s.connect_ex(('127.0.0.1', DAEMON_BASE_PORT + domain)) == 0
+
+
+def fresh_daemon_domain() -> int:
+    """A :func:`fresh_domain` that no ros2cli daemon serves yet (so the one a :class:`Ros2Daemon`
+    starts there is the test's own)."""
+    for _ in range(50):
+        domain = fresh_domain()
+        if not _daemon_port_open(domain) and not daemon_pids(domain):
+            return domain
+    raise AssertionError('50 random ROS domains all had a ros2cli daemon already')
+
+
+class Ros2Daemon:
+    """The ros2cli daemon of one test graph's domain, as a user's ``ros2 node list``, ``ros2 param
+    ...`` use it by default: it keeps one participant's view of the graph, so each CLI call asks it
+    instead of making a participant of its own and spinning for discovery first. ``ros2 daemon
+    start --debug`` starts it (it inherits ros2_env: the domain, loopback Cyclone; with --debug its
+    output goes to a log file instead of /dev/null, so that :meth:`stop` fails on any rmw warning it
+    printed, as for every CLI call). :meth:`stop` is ``ros2 daemon stop``; it fails when a daemon of
+    the domain (also one that a later call started again) still runs after it (and kills it). A check
+    of presence must also look at the graph's processes (:meth:`NodeGroup.check_alive`): a daemon
+    forgets a crashed participant only when its lease ends."""
+
+    def __init__(self, domain: int) -> None:
+        import tempfile
+        self.domain = domain
+        self._log = tempfile.NamedTemporaryFile('w+', prefix=f'ros2_daemon_{domain}_', suffix='.log')
+        res = subprocess.run(['ros2', 'daemon', 'start', '--debug'], stdout=self._log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, timeout=60, env=ros2_env(domain))
+        self.pids = daemon_pids(domain)
+        log = self.log()
+        assert res.returncode == 0 and 'The daemon has been started' in log, \
+            f'ros2 daemon start (domain {domain}) exited {res.returncode}: {log[-2000:]}'
+        assert len(self.pids) == 1, f'ros2 daemon start (domain {domain}): daemon processes {self.pids}'
+
+    def log(self) -> str:
+        """What the daemon printed so far (its start, the calls it served, rmw's warnings)."""
+        with open(self._log.name) as f:
+            return f.read()
+
+    def stop(self, timeout: float = 30.0) -> None:
+        res = ros2('daemon', 'stop', domain=self.domain, timeout=60, check=False)
+        deadline = time.monotonic() + timeout
+        while daemon_pids(self.domain) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = daemon_pids(self.domain)
+        for pid in left:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        log = self.log()
+        self._log.close()
+        assert res.returncode == 0 and res.stdout.strip() == 'The daemon has been stopped', \
+            f'ros2 daemon stop (domain {self.domain}) exited {res.returncode}: {res.stdout} {res.stderr[-1000:]}'
+        assert not left, f'ros2 daemon of domain {self.domain} (pids {left}) ran on {timeout} s after ros2 daemon stop'
+        assert 'Remote shutdown requested' in log, log[-2000:]
+        assert_no_rmw_warnings(log, f'ros2 daemon (domain {self.domain})')
 
 
 class Ros2Call:

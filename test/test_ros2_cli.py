@@ -1,13 +1,15 @@
 """The real ROS 2 command line (ros2cli on rmw_cyclonedds_cpp) against our nodes, on both backends.
 
 One graph per backend (module-scoped: trajectory_planner, torque_arm_sim and
-cartesian_stiffness_servo as separate processes on one random domain), then the CLI calls users
-make: ``ros2 node list``, ``ros2 topic list -t / echo --once / hz / pub``, ``ros2 service list``,
-``ros2 param list / get / set / describe``. Each test makes its calls against both graphs side
-by side (a ros2 call spends seconds in start-up and discovery, most of it waiting), and
-independent calls on one graph side by side too. Every call also FAILS on any rmw_cyclonedds
-warning in its stderr (``Failed to parse type hash ... from USER_DATA '(null)'`` was printed once
-per service endpoint of a dds node before the endpoints carried rmw's USER_DATA).
+cartesian_stiffness_servo as separate processes on one random domain, and that domain's ros2
+daemon), then the CLI calls users make, as they make them (through the daemon): ``ros2 node
+list``, ``ros2 topic list -t / echo --once / hz / pub``, ``ros2 service list``, ``ros2 param list /
+get / set / describe``. Each test makes its calls against both graphs side by side (a ros2 call
+spends seconds in start-up and discovery, most of it waiting), and independent calls on one graph
+side by side too. Every call, and each daemon, also FAILS on any rmw_cyclonedds warning in its
+output (``Failed to parse type hash ... from USER_DATA '(null)'`` was printed once per service
+endpoint of a dds node before the endpoints carried rmw's USER_DATA), and each graph's daemon must
+be gone after ``ros2 daemon stop`` when the graph stops.
 """
 
 import json
@@ -23,8 +25,8 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 import yaml
 from proc_util import REPO, stop
-from ros2_util import (DDS_SETUP_LOCK, RCLPY_MISSING, NodeGroup, Ros2Call, assert_no_rmw_warnings, fresh_domain, on_each,
-                       requires_ros2, ros2_env)
+from ros2_util import (DDS_SETUP_LOCK, RCLPY_MISSING, NodeGroup, Ros2Call, Ros2Daemon, assert_no_rmw_warnings,
+                       daemon_pids, fresh_daemon_domain, fresh_domain, on_each, requires_ros2, ros2, ros2_env)
 
 from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 
@@ -50,12 +52,14 @@ HZ_TOPIC = '/cartesian_stiffness_servo/current_pose'
 
 
 class Graph:
-    """The three node processes of one backend and the ros2 CLI on their domain."""
+    """The three node processes of one backend, the ros2 daemon of their domain (started by
+    :func:`_ready`) and the ros2 CLI on that domain."""
 
     def __init__(self, backend: str) -> None:
         self.backend = backend
-        self.nodes = NodeGroup(backend, NODE_ARGS)
+        self.nodes = NodeGroup(backend, NODE_ARGS, domain=fresh_daemon_domain())
         self.domain = self.nodes.domain
+        self.daemon = None
         self.hz = None
         self.hz_lines = []
         self.closed = False
@@ -73,7 +77,7 @@ class Graph:
         """``ros2 topic hz`` of the servo's pose stream from now on (averaging over all it receives);
         each stdout line with the time it was read."""
         self.hz_lines, self._hz_err = [], []
-        self.hz = hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000'],
+        self.hz = hz = subprocess.Popen(['ros2', 'topic', 'hz', HZ_TOPIC, '--window', '100000', '--spin-time', '0.1'],
                                         env=ros2_env(self.domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                         text=True, stdin=subprocess.DEVNULL)
         self._hz_readers = [threading.Thread(target=lambda: self.hz_lines.extend((time.monotonic(), line)
@@ -97,16 +101,27 @@ class Graph:
         self.hz = None
         return ''.join(self._hz_err)
 
-    def close(self) -> dict:
+    def close(self) -> tuple:
+        """Stop hz, the nodes, then the daemon: (the nodes' outputs, the daemon's failure or None)."""
         self.closed = True
         self.stop_hz()
-        return self.nodes.close()
+        outputs = self.nodes.close()
+        try:
+            if self.daemon is not None:
+                self.daemon.stop()
+            elif daemon_pids(self.domain):   # (_ready failed while it started one)
+                ros2('daemon', 'stop', domain=self.domain, check=False)
+        except AssertionError as exc:
+            return outputs, exc
+        return outputs, None
 
 
 def _ready(g: 'Graph') -> 'Graph':
-    """Wait until each node's publisher is discovered (an in-process dds participant: no CLI start-up
-    per try), then until ``ros2 node list`` lists the graph's three nodes."""
+    """Start the domain's ros2 daemon, wait until each node's publisher is discovered (an in-process
+    dds participant: no CLI start-up per try), then until ``ros2 node list`` (through the daemon, as
+    users call it) lists the graph's three nodes."""
     from vsa_cubebot_control.transport import create_transport
+    g.daemon = Ros2Daemon(g.domain)
     with DDS_SETUP_LOCK:
         probe = create_transport('ready_probe', backend='dds', domain_id=g.domain)
     try:
@@ -121,10 +136,11 @@ def _ready(g: 'Graph') -> 'Graph':
     names = set()
     while time.monotonic() < deadline:
         g.nodes.check_alive()
-        names = set(g.cli('node', 'list', '--no-daemon', '--all').stdout.split())
+        names = set(g.cli('node', 'list', '--all').stdout.split())
         if all('/' + n in names for n in NODES):
             break
     assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
+    g.nodes.check_alive()
     return g
 
 
@@ -143,8 +159,11 @@ class Graphs(dict):
             return
         with ThreadPoolExecutor(len(graphs)) as pool:
             outputs = dict(zip(graphs, pool.map(lambda g: g.close(), graphs.values())))
-        for backend, per_node in outputs.items():
+        for backend, (per_node, _daemon_failed) in outputs.items():
             graphs[backend].nodes.assert_clean(per_node)
+        for backend, (_per_node, daemon_failed) in outputs.items():
+            if daemon_failed is not None:
+                raise AssertionError(f'{backend} graph: {daemon_failed}') from daemon_failed
 
 
 @pytest.fixture(scope='module')
@@ -343,8 +362,8 @@ def test_lopsided_discovery_with_the_real_rmw_loses_no_reply_and_does_without_th
 # ---------------------------------------------------------------- graph listings
 def test_node_topic_and_service_lists(graphs):
     def check(graph):
-        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t', '--no-daemon'),
-                                                          ('service', 'list', '-t', '--no-daemon')))
+        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t'),
+                                                          ('service', 'list', '-t')))
         listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
         for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
                              '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
@@ -359,12 +378,14 @@ def test_node_topic_and_service_lists(graphs):
             for name in PARAM_SERVICES:
                 kind = ''.join(p.capitalize() for p in name.split('_'))
                 assert srv.get(f'/{node}/{name}') == f'rcl_interfaces/srv/{kind}', f'/{node}/{name} missing:\n{services}'
+        graph.nodes.check_alive()   # (the daemon lists a crashed node's endpoints until its lease ends)
     on_both(graphs, check)
 
 
 def test_topic_echo_joint_states_once(graphs):
     def check(graph):
-        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--no-daemon', '--full-length').stdout
+        # (a short --spin-time: echo waits for its first message anyway)
+        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--full-length', '--spin-time', '0.1').stdout
         msg = yaml.safe_load(out.split('\n---')[0])
         assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
         assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
@@ -390,8 +411,8 @@ def test_topic_hz_matches_a_probe_on_the_same_topic(graphs):
 
             def averages():
                 return [t for t, line in graph.hz_lines if 'average rate' in line]
-            # hz's first average (it starts slowly on a loaded machine), then 4 s of them
-            probe.spin_until(lambda: averages() and averages()[-1] > averages()[0] + 4.0, 120)
+            # hz's first average (it starts slowly on a loaded machine), then 2 s of them (a few hundred poses)
+            probe.spin_until(lambda: averages() and averages()[-1] > averages()[0] + 2.0, 120)
         finally:
             err = graph.stop_hz()
             with DDS_SETUP_LOCK:
@@ -463,10 +484,10 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graphs):
 def test_param_list_get_describe(graphs):
     def check(graph):
         listed, got, described, sim = (r.stdout for r in graph.clis(
-            ('param', 'list', '/cartesian_stiffness_servo', '--no-daemon'),
-            ('param', 'get', '/cartesian_stiffness_servo', 'joints', '--no-daemon'),
-            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider', '--no-daemon'),
-            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout', '--no-daemon')))
+            ('param', 'list', '/cartesian_stiffness_servo'),
+            ('param', 'get', '/cartesian_stiffness_servo', 'joints'),
+            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider'),
+            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout')))
         names = set(listed.split())
         assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
         # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
@@ -493,11 +514,11 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
         # the four rejected values and an accepted one (another parameter) side by side: a rejection
         # changes nothing; then the accepted one's get
         unreachable, wrong_type, out_of_range, open_end, accepted = ((r.stdout + r.stderr).strip() for r in graph.clis(
-            ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0', '--no-daemon'),
-            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0', '--no-daemon'),
-            ('param', 'set', '/trajectory_planner', 'circle.period_s', '12.5', '--no-daemon')))
+            ('param', 'set', '/trajectory_planner', 'circle.radius_mm', '2000.0'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', 'soft'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '7.0'),
+            ('param', 'set', '/cartesian_stiffness_servo', 'damping_ratio', '0.0'),
+            ('param', 'set', '/trajectory_planner', 'circle.period_s', '12.5')))
         # the planner refuses a circle it cannot reach and says why: the point and the reachable band
         assert unreachable.startswith('Setting parameter failed:'), unreachable   # (ros2 param set: on stderr)
         assert re.search(r'distance from the shoulder [0-9.]+ mm, reachable \([0-9.]+, [0-9.]+\) mm', unreachable), \
@@ -516,7 +537,7 @@ def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
         # the open end of (0, 5], which a FloatingPointRange cannot say: the core refuses it with the table's reason
         assert open_end.startswith('Setting parameter failed:') and 'expected a number in (0, 5]' in open_end, open_end
         assert accepted == 'Set parameter successful', accepted
-        after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s', '--no-daemon').stdout.strip()
+        after = graph.cli('param', 'get', '/trajectory_planner', 'circle.period_s').stdout.strip()
         assert after == 'Double value is: 12.5', after
     on_both(graphs, check)
 
@@ -548,18 +569,19 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
             # -w 1 waits until the publisher has matched the servo's reader; the reader may match it a
             # moment later (discovery is not symmetric), and the sample is resent to it then: --once alone
             # exits 0.1 s after publishing, and on a loaded machine the target was lost (both backends)
-            pub = Ros2Call('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3',
+            # (its --spin-time short: -w waits for the match anyway)
+            pub = Ros2Call('topic', 'pub', '--once', '-w', '1', '--keep-alive', '3', '--spin-time', '0.1',
                            '/cartesian_stiffness_servo/target_pose', 'geometry_msgs/msg/PoseStamped',
                            yaml.safe_dump(target, default_flow_style=True).strip(), domain=graph.domain)
+            pubs.append(pub)
 
             def moved():
                 return poses[-1].pose.position.x - start.position.x > 0.02
             n0 = len(poses)
-            ok = probe.spin_until(lambda: moved() and pub.done(), 90)
-            pub.result(timeout=30)
-            assert ok or probe.spin_until(moved, 30), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
-                                                       f'towards a target 0.05 m away ({len(poses) - n0} poses since); '
-                                                       f'diagnostics: {str(diag)[:3000]}')
+            assert probe.spin_until(moved, 120), (f'x moved {poses[-1].pose.position.x - start.position.x:+.4f} m '
+                                                  f'towards a target 0.05 m away ({len(poses) - n0} poses since; ros2 '
+                                                  f'topic pub {"ended" if pub.done() else "runs"}); '
+                                                  f'diagnostics: {str(diag)[:3000]}')
             tau_after = list(commands[-1].data)
             assert len(tau_after) == 7 and max(abs(a - b) for a, b in zip(tau_after, tau_before)) > 1.0, \
                 (tau_before, tau_after)
@@ -568,11 +590,20 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
                 probe.shutdown()
     # one graph after the other: with both servo loops and their probes at once, a loaded 2-core machine
     # stalled the rclpy loop (no pose for 2 minutes) in one run. The rclpy graph first: no later test
-    # uses it, and its nodes (the sim's 1 kHz rclpy timer: half a core) stop at once
-    for backend in sorted(graphs, key=lambda b: b != 'ros'):
-        on_both({backend: graphs[backend]}, check)
-        if backend == 'ros':
-            graphs.stop('ros')
+    # uses it, and its nodes (the sim's 1 kHz rclpy timer: half a core) stop once its servo moved, while
+    # its `ros2 topic pub` still keeps alive (it has sent its sample: the servo acted on it); each pub's
+    # exit (0, no rmw warning) is checked at the end
+    pubs = []
+    try:
+        for backend in sorted(graphs, key=lambda b: b != 'ros'):
+            on_both({backend: graphs[backend]}, check)
+            if backend == 'ros':
+                graphs.stop('ros')
+        for pub in pubs:
+            pub.result(timeout=60)
+    finally:
+        for pub in pubs:
+            pub.kill()
 
 
 # ---------------------------------------------------------------- bags between rosbag2 and us
@@ -640,10 +671,10 @@ def bags(graphs, tmp_path_factory):
     ours = tmp_path_factory.mktemp('ours') / 'servo_run.mcap'
     theirs = tmp_path_factory.mktemp('rosbag2')
     with ThreadPoolExecutor(2) as pool:
-        made = [pool.submit(our_cli, 'record', '-o', ours, '--quiet', '--duration', '3', '/joint_states',
+        made = [pool.submit(our_cli, 'record', '-o', ours, '--quiet', '--duration', '2', '/joint_states',
                             '/circle/desired_path', '/cartesian_stiffness_servo/current_pose', domain=graph.domain),
                 pool.submit(record_for, ['ros2', 'bag', 'record', '-s', 'mcap', '-o', 'rosbag2_run', '/joint_states',
-                                         '/cartesian_stiffness_servo/current_pose'], graph.domain, 3.0,
+                                         '/cartesian_stiffness_servo/current_pose'], graph.domain, 2.0,
                             ready="Subscribed to topic '/joint_states'", cwd=theirs)]
         for future in made:
             future.result()
@@ -705,24 +736,28 @@ def test_ros2_bag_record_is_read_by_analyze_and_replayed_by_replay(bags):
     """``ros2 bag record -s mcap`` of the dds graph (the ``bags`` fixture): our ``analyze`` reads it and our
     ``replay`` republishes every joint state of it."""
     bag_dir = bags['rosbag2']
-    info = bag_info(bag_dir)
-    recorded = info['topics']['/joint_states'][1]
-    assert recorded > 20, info
-    report = json.loads(our_cli('analyze', bag_dir, '--json', domain=fresh_domain()).stdout)
-    js = report['details']['results']['joint_states']
-    assert js['messages'] == recorded and sorted(js['joints']) == [f'joint{i}' for i in range(1, 8)], js
     domain = fresh_domain()
     listener = Listener(domain)
     mcap_file = next(bag_dir.glob('*.mcap'))
     replay = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'replay', str(mcap_file), '--quiet',
                                '--topics', '/joint_states', '--delay', '1.0'], env=ros2_env(domain),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        listener.t.spin_until(lambda: replay.poll() is not None, 90)
-        listener.t.spin_until(lambda: len(listener.joint_states) >= recorded, 3)
-    finally:
-        code, _out, err = stop(replay, signal.SIGINT, timeout=30)
-        listener.t.shutdown()
+    # ros2 bag info and our analyze of the bag side by side with the replay (each mostly starts up)
+    with ThreadPoolExecutor(2) as pool:
+        info_f = pool.submit(bag_info, bag_dir)
+        analyzed = pool.submit(our_cli, 'analyze', bag_dir, '--json', domain=fresh_domain())
+        try:
+            listener.t.spin_until(lambda: replay.poll() is not None, 90)
+            info = info_f.result()
+            recorded = info['topics']['/joint_states'][1]
+            listener.t.spin_until(lambda: len(listener.joint_states) >= recorded, 3)
+        finally:
+            code, _out, err = stop(replay, signal.SIGINT, timeout=30)
+            listener.t.shutdown()
+        report = json.loads(analyzed.result().stdout)
+    assert recorded > 20, info
+    js = report['details']['results']['joint_states']
+    assert js['messages'] == recorded and sorted(js['joints']) == [f'joint{i}' for i in range(1, 8)], js
     assert code == 0, err[-2000:]
     # the replayer waits for subscribers before it starts, over a reliable KEEP_LAST 1000 reader: nothing lost
     assert len(listener.joint_states) == recorded, (len(listener.joint_states), recorded)

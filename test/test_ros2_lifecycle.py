@@ -7,8 +7,9 @@ graph, its 1 kHz physics timer, took a fifth of a core on dds and half a core on
 ``ros2 lifecycle nodes / get / list / set`` drive them through every primary state while dds
 probes record the servo's torque commands and both nodes' ``~/transition_event`` topics. Both
 backends' graphs, and the servo's and the bridge's transitions, run side by side (each CLI call
-mostly waits for discovery); the tests check what each run saw. Every CLI call fails on any rmw
-warning in its stderr. A real rclpy ``LifecycleNode`` is the reference for the state and
+mostly waits for discovery); the tests check what each run saw. The calls go through each
+domain's ros2 daemon, as a user's do. Every CLI call fails on any rmw warning in its stderr, each
+daemon on any in its output, and on outliving ``ros2 daemon stop`` at the end. A real rclpy ``LifecycleNode`` is the reference for the state and
 transition tables and the endpoint types, and the lifecycle_msgs mirrors are compared with
 ``ros2 interface show`` and with the installed type hashes.
 """
@@ -23,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros2_util import RCLPY_MISSING, NodeGroup, Ros2Call, fresh_domain, requires_ros2, ros2_env
+from ros2_util import (RCLPY_MISSING, NodeGroup, Ros2Call, Ros2Daemon, daemon_pids, fresh_daemon_domain, fresh_domain,
+                       requires_ros2, ros2, ros2_env)
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -189,8 +191,9 @@ class Managed:
 
     def __init__(self, backend: str):
         self.backend = backend
-        self.nodes = NodeGroup(backend, managed_nodes())
+        self.nodes = NodeGroup(backend, managed_nodes(), domain=fresh_daemon_domain())
         self.domain = self.nodes.domain
+        self.daemon = None   # the domain's ros2 daemon: wait_listed starts it
         self.probes = {node: Probe(self.domain, node) for node in (SERVO, BRIDGE)}
         self.feed = JointStateFeed(self.domain)
         self.lost_replies = []
@@ -215,7 +218,7 @@ class Managed:
 
             def reached():
                 return any(e.goal_state.label == goal for e in probe.events[n:])
-            call = Ros2Call('lifecycle', 'set', node, label, '--no-daemon', domain=self.domain)
+            call = Ros2Call('lifecycle', 'set', node, label, domain=self.domain)
             t0, t_reached = time.monotonic(), None
             while not call.done():
                 self.nodes.check_alive()
@@ -241,15 +244,26 @@ class Managed:
         raise AssertionError(f'{self.backend}: ros2 lifecycle set {node} {label} never reached {goal}')
 
     def close(self):
+        """Stop the feed, the probes, the nodes, then the daemon: (the nodes' outputs, the daemon's failure or None)."""
         self.feed.close()
         for probe in self.probes.values():
             probe.t.shutdown()
-        return self.nodes.close()
+        outputs = self.nodes.close()
+        try:
+            if self.daemon is not None:
+                self.daemon.stop()
+            elif daemon_pids(self.domain):   # (wait_listed failed while it started one)
+                ros2('daemon', 'stop', domain=self.domain, check=False)
+        except AssertionError as exc:
+            return outputs, exc
+        return outputs, None
 
 
 def wait_listed(g: Managed) -> str:
-    """Until the probes see both managed nodes' transition_event publishers (in process: no CLI
-    start-up per try), then ``ros2 lifecycle nodes`` until it lists both; its last output."""
+    """Start the domain's ros2 daemon; until the probes see both managed nodes' transition_event
+    publishers (in process: no CLI start-up per try), then ``ros2 lifecycle nodes`` (through the
+    daemon, as every call here) until it lists both; its last output."""
+    g.daemon = Ros2Daemon(g.domain)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not all(probe.t.get_publishers_qos(f'{node}/transition_event')
                                                   for node, probe in g.probes.items()):
@@ -258,7 +272,7 @@ def wait_listed(g: Managed) -> str:
     deadline = time.monotonic() + 120
     nodes = ''
     while time.monotonic() < deadline:
-        (res,) = g.calls(g.probes[SERVO], ('lifecycle', 'nodes', '--no-daemon'))
+        (res,) = g.calls(g.probes[SERVO], ('lifecycle', 'nodes'))
         nodes = res.stdout
         if {SERVO, BRIDGE} <= set(nodes.split()):
             break
@@ -278,8 +292,8 @@ def drive_servo(g: Managed, ready) -> dict:
     # the probe matched the servo's command publisher: from here on, a command sent would be seen
     assert p.t.spin_until(lambda: p.t.get_publishers_qos('/effort_controller/commands'), 60), 'servo publisher unseen'
     t_unconfigured = time.monotonic()
-    got, listed, services = g.calls(p, ('lifecycle', 'get', SERVO, '--no-daemon'),
-                                    ('lifecycle', 'list', SERVO, '--no-daemon'), ('service', 'list', '-t', '--no-daemon'))
+    got, listed, services = g.calls(p, ('lifecycle', 'get', SERVO),
+                                    ('lifecycle', 'list', SERVO), ('service', 'list', '-t'))
     assert got.stdout.strip() == 'unconfigured [1]', got.stdout + got.stderr
     assert '- configure [1]\n\tStart: unconfigured\n\tGoal: configuring' in listed.stdout and \
         '- shutdown [5]' in listed.stdout, listed.stdout + listed.stderr
@@ -303,8 +317,7 @@ def drive_servo(g: Managed, ready) -> dict:
     from vsa_cubebot_control.arm_setup import load_arm
     assert np.all(np.isfinite(around)) and np.all(np.abs(around) <= load_arm('k1607').robot.effort_limit + 1e-9)
     # active, as ros2 lifecycle get says, and a second activate is refused with the transitions available
-    got, again = g.calls(p, ('lifecycle', 'get', SERVO, '--no-daemon'), ('lifecycle', 'set', SERVO, 'activate',
-                                                                          '--no-daemon'))
+    got, again = g.calls(p, ('lifecycle', 'get', SERVO), ('lifecycle', 'set', SERVO, 'activate'))
     assert got.stdout.strip() == 'active [3]', got.stdout + got.stderr
     assert 'Unknown transition requested' in again.stdout + again.stderr and \
         '- deactivate [4]' in again.stdout + again.stderr, again.stdout + again.stderr
@@ -330,7 +343,7 @@ def drive_bridge(g: Managed, ready) -> None:
     for label, goal in (('configure', 'inactive'), ('activate', 'active'), ('deactivate', 'inactive'),
                         ('shutdown', 'finalized')):
         g.set(BRIDGE, label, goal)
-    got, listed = g.calls(p, ('lifecycle', 'get', BRIDGE, '--no-daemon'), ('lifecycle', 'list', BRIDGE, '--no-daemon'))
+    got, listed = g.calls(p, ('lifecycle', 'get', BRIDGE), ('lifecycle', 'list', BRIDGE))
     assert got.stdout.strip() == 'finalized [4]', got.stdout + got.stderr
     assert listed.returncode == 0 and listed.stdout.strip() == '', listed.stdout + listed.stderr  # nothing left
     assert [e.transition.label for e in p.events][::2] == ['configure', 'activate', 'deactivate', 'shutdown']
@@ -357,8 +370,11 @@ def runs():
     finally:
         with ThreadPoolExecutor(len(graphs)) as pool:
             outputs = dict(zip(graphs, pool.map(Managed.close, graphs.values())))
-    for b, out in outputs.items():
+    for b, (out, _daemon_failed) in outputs.items():
         graphs[b].nodes.assert_clean(out)
+    for b, (_out, daemon_failed) in outputs.items():
+        if daemon_failed is not None:
+            raise AssertionError(f'{b}: {daemon_failed}') from daemon_failed
 
 
 @pytest.fixture(params=['dds', 'ros'])
