@@ -296,12 +296,12 @@ def _fixture_srv_dir():
 @requires_ros2
 def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
     from vsa_cubebot_control.transport import services
-    srv_dir = _fixture_srv_dir()
     # the player's services only: other packages' mirrors (lifecycle_msgs ...) are checked by their own tests
     mirrored = [t for t in services.all_service_types() if t.startswith('rosbag2_interfaces/')]
     assert {t.split('/')[-1] for t in mirrored} >= {'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate',
                                                      'IsPaused', 'GetRate', 'Seek'}, mirrored
     shown = {t: Ros2Call('interface', 'show', t, domain=0) for t in mirrored}   # side by side: each one starts ros2
+    srv_dir = _fixture_srv_dir()   # (ros2 pkg prefix, meanwhile)
     for ros_type in mirrored:
         name = ros_type.split('/')[-1]
         hashes = {h['type_name']: h['hash_string']
@@ -345,20 +345,26 @@ def _services_drive_a_player(tmp_path, transport):
         deadline = time.monotonic() + 60
         while 'paused (space' not in player.stderr.readline():  # services are up once this is printed
             assert time.monotonic() < deadline and player.poll() is None, 'the player did not start'
-        assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
-        # play_next and two refused requests (a refusal changes nothing) side by side
-        next_, bad_rate, past_end = _calls(domain, ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
-                                           ('seek', 'Seek', '{time: {sec: 99, nanosec: 0}}'))
+        # what does not depend on its order runs side by side (each call mostly starts ros2 and waits for
+        # discovery): paused from the start whatever play_next does (it plays one message and stays
+        # paused), play_next and two refused requests (a refusal changes nothing)
+        paused, next_, bad_rate, past_end = _calls(
+            domain, ('is_paused', 'IsPaused'), ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
+            ('seek', 'Seek', '{time: {sec: 99, nanosec: 0}}'))
+        assert 'paused=True' in paused, paused
         assert 'success=True' in next_ and 'success=False' in bad_rate and 'success=False' in past_end, \
             (next_, bad_rate, past_end)
-        assert 'success=True' in _call(domain, 'seek', 'Seek', '{time: {sec: 10, nanosec: 0}}')   # 1 s before the end
-        assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 0.01}')  # 0.5 s per message
-        assert 'rate=0.01' in _call(domain, 'get_rate', 'GetRate')
-        _call(domain, 'toggle_paused', 'TogglePaused')
+        # still paused: where and how fast it goes on, in either order
+        seek, rate = _calls(domain, ('seek', 'Seek', '{time: {sec: 10, nanosec: 0}}'),   # 1 s before the end
+                            ('set_rate', 'SetRate', '{rate: 0.01}'))                      # 0.5 s per message
+        assert 'success=True' in seek and 'success=True' in rate, (seek, rate)
+        got_rate, _ = _calls(domain, ('get_rate', 'GetRate'), ('toggle_paused', 'TogglePaused'))
+        assert 'rate=0.01' in got_rate, got_rate
         assert 'paused=False' in _call(domain, 'is_paused', 'IsPaused')
         _call(domain, 'pause', 'Pause')
-        assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
-        assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 100.0}')
+        # paused again, and the rate for the rest (nothing plays until the resume)
+        paused, fast = _calls(domain, ('is_paused', 'IsPaused'), ('set_rate', 'SetRate', '{rate: 100.0}'))
+        assert 'paused=True' in paused and 'success=True' in fast, (paused, fast)
         _call(domain, 'resume', 'Resume')   # the rest in 0.01 s: the player ends
         _, err = player.communicate(timeout=60)
     finally:

@@ -49,6 +49,20 @@ NODE_TOPICS = {'trajectory_planner': '/circle/desired_path', 'torque_arm_sim': '
 PARAM_SERVICES = ('describe_parameters', 'get_parameter_types', 'get_parameters', 'list_parameters',
                   'set_parameters', 'set_parameters_atomically')
 HZ_TOPIC = '/cartesian_stiffness_servo/current_pose'
+#: the calls that only read the graph, all started side by side once a graph is ready (each mostly
+#: starts ros2 and waits for discovery); the tests check their results (Graph.early_result). The
+#: parameter calls first: each of them has ros2param's 5 s to find the services once it runs
+EARLY_CALLS = {
+    'param list': ('param', 'list', '/cartesian_stiffness_servo'),
+    'param get': ('param', 'get', '/cartesian_stiffness_servo', 'joints'),
+    'param describe servo': ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm',
+                             'publish_divider'),
+    'param describe sim': ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout'),
+    'topic list': ('topic', 'list', '-t'),
+    'service list': ('service', 'list', '-t'),
+    # (a short --spin-time: echo waits for its first message anyway)
+    'echo': ('topic', 'echo', '/joint_states', '--once', '--full-length', '--spin-time', '0.1'),
+}
 
 
 class Graph:
@@ -60,9 +74,15 @@ class Graph:
         self.nodes = NodeGroup(backend, NODE_ARGS, domain=fresh_daemon_domain())
         self.domain = self.nodes.domain
         self.daemon = None
+        self.early = {}
+        self.recording = None
         self.hz = None
         self.hz_lines = []
         self.closed = False
+
+    def early_result(self, key: str) -> subprocess.CompletedProcess:
+        """The result of the EARLY_CALLS call ``key``, started when the graph was ready (rmw warnings checked)."""
+        return self.early[key].result(timeout=120)
 
     def cli(self, *args, timeout: float = 90.0, check: bool = True) -> subprocess.CompletedProcess:
         """``ros2 ARGS`` on this graph's domain (rmw warnings checked)."""
@@ -105,6 +125,8 @@ class Graph:
         """Stop hz, the nodes, then the daemon: (the nodes' outputs, the daemon's failure or None)."""
         self.closed = True
         self.stop_hz()
+        for call in self.early.values():   # (those of deselected tests)
+            call.kill()
         outputs = self.nodes.close()
         try:
             if self.daemon is not None:
@@ -141,6 +163,7 @@ def _ready(g: 'Graph') -> 'Graph':
             break
     assert all('/' + n in names for n in NODES), f'ros2 node list saw {sorted(names)}'
     g.nodes.check_alive()
+    g.early = {key: Ros2Call(*args, domain=g.domain) for key, args in EARLY_CALLS.items()}
     return g
 
 
@@ -151,12 +174,19 @@ class Graphs(dict):
         super().__init__()
         self.started = started
 
+    def recorded(self, *backends: str) -> None:
+        """Wait until the bag recordings of these graphs (the dds one: :func:`record_bags`) have ended
+        (their failures are the bag tests')."""
+        from concurrent.futures import wait
+        wait([g.recording for b, g in self.started.items() if g.recording is not None and (b in backends or not backends)])
+
     def stop(self, *backends: str) -> None:
         """SIGINT to all nodes of these backends' graphs (default: every one still running), side by
         side; each node must exit 0 without a traceback."""
         graphs = {b: g for b, g in self.started.items() if (b in backends or not backends) and not g.closed}
         if not graphs:
             return
+        self.recorded(*graphs)
         with ThreadPoolExecutor(len(graphs)) as pool:
             outputs = dict(zip(graphs, pool.map(lambda g: g.close(), graphs.values())))
         for backend, (per_node, _daemon_failed) in outputs.items():
@@ -167,13 +197,14 @@ class Graphs(dict):
 
 
 @pytest.fixture(scope='module')
-def graphs():
+def graphs(tmp_path_factory):
     """Both backends' graphs, started side by side (each on its own domain), each ready (a
-    :class:`Graphs`). Their nodes use CPU for as long as they run: the last test that uses a graph
-    stops it (the rclpy one: test_topic_pub..., the dds one: the ``bags`` fixture), the module's end
-    whatever still runs."""
+    :class:`Graphs`), their EARLY_CALLS started, and the dds graph's bags being recorded
+    (:func:`record_bags`, in a thread). Their nodes use CPU for as long as they run: the last test
+    that uses a graph stops it (test_topic_pub...), the module's end whatever still runs."""
     backends = ['dds'] + ([] if RCLPY_MISSING else ['ros'])
     ready = Graphs({b: Graph(b) for b in backends})
+    recorder = ThreadPoolExecutor(1)
     try:
         with ThreadPoolExecutor(len(backends)) as pool:
             futures = {b: pool.submit(_ready, g) for b, g in ready.started.items()}
@@ -182,9 +213,15 @@ def graphs():
                     ready[b] = f.result()
                 except Exception as exc:  # noqa: BLE001 - that backend's checks fail with it, the other's run
                     ready[b] = exc
+                else:
+                    if b == 'dds':
+                        ready[b].recording = recorder.submit(record_bags, ready[b], tmp_path_factory)
         yield ready
     finally:
-        ready.stop()
+        try:
+            ready.stop()
+        finally:
+            recorder.shutdown()
 
 
 def on_both(graphs, check):
@@ -362,8 +399,7 @@ def test_lopsided_discovery_with_the_real_rmw_loses_no_reply_and_does_without_th
 # ---------------------------------------------------------------- graph listings
 def test_node_topic_and_service_lists(graphs):
     def check(graph):
-        topics, services = (r.stdout for r in graph.clis(('topic', 'list', '-t'),
-                                                          ('service', 'list', '-t')))
+        topics, services = (graph.early_result(key).stdout for key in ('topic list', 'service list'))
         listed = dict(re.findall(r'^(\S+) \[([^\]]+)\]$', topics, re.M))
         for topic, type_ in {'/joint_states': 'sensor_msgs/msg/JointState',
                              '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
@@ -384,8 +420,7 @@ def test_node_topic_and_service_lists(graphs):
 
 def test_topic_echo_joint_states_once(graphs):
     def check(graph):
-        # (a short --spin-time: echo waits for its first message anyway)
-        out = graph.cli('topic', 'echo', '/joint_states', '--once', '--full-length', '--spin-time', '0.1').stdout
+        out = graph.early_result('echo').stdout
         msg = yaml.safe_load(out.split('\n---')[0])
         assert msg['name'] == [f'joint{i}' for i in range(1, 8)]
         assert len(msg['position']) == 7 and all(math.isfinite(v) for v in msg['position'])
@@ -483,11 +518,8 @@ def test_real_rmw_sees_the_qos_and_types_our_msg_docs_promise(graphs):
 # ---------------------------------------------------------------- parameters
 def test_param_list_get_describe(graphs):
     def check(graph):
-        listed, got, described, sim = (r.stdout for r in graph.clis(
-            ('param', 'list', '/cartesian_stiffness_servo'),
-            ('param', 'get', '/cartesian_stiffness_servo', 'joints'),
-            ('param', 'describe', '/cartesian_stiffness_servo', 'damping_ratio', 'arm', 'publish_divider'),
-            ('param', 'describe', '/torque_arm_sim', 'physics_rate_hz', 'command_timeout')))
+        listed, got, described, sim = (graph.early_result(key).stdout for key in (
+            'param list', 'param get', 'param describe servo', 'param describe sim'))
         names = set(listed.split())
         assert {'algorithm', 'stiffness', 'damping_ratio', 'joints', 'use_sim_time'} <= names, listed
         # config/cartesian_stiffness_servo.yaml's default joint order, as a string array
@@ -510,6 +542,8 @@ def test_param_list_get_describe(graphs):
 
 
 def test_param_set_rejections_show_our_reason_and_accepts_valid_values(graphs):
+    graphs.recorded()   # (the accepted value re-plans: a second latched plan in a bag still recording)
+
     def check(graph):
         # the four rejected values and an accepted one (another parameter) side by side: a rejection
         # changes nothing; then the accepted one's get
@@ -591,14 +625,14 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
     # one graph after the other: with both servo loops and their probes at once, a loaded 2-core machine
     # stalled the rclpy loop (no pose for 2 minutes) in one run. The rclpy graph first: no later test
     # uses it, and its nodes (the sim's 1 kHz rclpy timer: half a core) stop once its servo moved, while
-    # its `ros2 topic pub` still keeps alive (it has sent its sample: the servo acted on it); each pub's
-    # exit (0, no rmw warning) is checked at the end
+    # its `ros2 topic pub` still keeps alive (it has sent its sample: the servo acted on it); so does the
+    # dds graph (the last test that uses it, its bags recorded by then); each pub's exit (0, no rmw
+    # warning) is checked at the end
     pubs = []
     try:
         for backend in sorted(graphs, key=lambda b: b != 'ros'):
             on_both({backend: graphs[backend]}, check)
-            if backend == 'ros':
-                graphs.stop('ros')
+            graphs.stop(backend)
         for pub in pubs:
             pub.result(timeout=60)
     finally:
@@ -660,14 +694,11 @@ class Listener:
         self.t.create_subscription(PathMsg, '/circle/desired_path', self.paths.append, QoS.PLAN)
 
 
-@pytest.fixture(scope='module')
-def bags(graphs, tmp_path_factory):
+def record_bags(graph, tmp_path_factory) -> dict:
     """Two short recordings of the running dds graph, made side by side: ``ours`` by our own recorder
-    (``vsa-cubebot record``) and ``rosbag2`` by ``ros2 bag record -s mcap`` (a folder). The bag tests
-    need nothing else of the graphs and come last in this module: the dds graph stops here."""
-    graph = graphs['dds']
-    if isinstance(graph, Exception):
-        raise graph
+    (``vsa-cubebot record``) and ``rosbag2`` by ``ros2 bag record -s mcap`` (a folder); {name: path}.
+    Made while the first tests of the graphs run (the graphs fixture starts it): nothing before
+    test_param_set... changes a parameter (that test waits for them), so the latched plan is recorded once."""
     ours = tmp_path_factory.mktemp('ours') / 'servo_run.mcap'
     theirs = tmp_path_factory.mktemp('rosbag2')
     with ThreadPoolExecutor(2) as pool:
@@ -678,8 +709,19 @@ def bags(graphs, tmp_path_factory):
                             ready="Subscribed to topic '/joint_states'", cwd=theirs)]
         for future in made:
             future.result()
-    graphs.stop('dds')
     return {'ours': ours, 'rosbag2': theirs / 'rosbag2_run'}
+
+
+@pytest.fixture(scope='module')
+def bags(graphs):
+    """The dds graph's two recordings (:func:`record_bags`). The bag tests need nothing else of the
+    graphs and come last in this module: the dds graph stops here, if no test did before."""
+    graph = graphs['dds']
+    if isinstance(graph, Exception):
+        raise graph
+    made = graph.recording.result()
+    graphs.stop('dds')
+    return made
 
 
 @pytest.fixture(scope='module')
