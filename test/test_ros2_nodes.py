@@ -97,19 +97,22 @@ def test_names_types_and_qos_of_every_endpoint_match_dds(sides, node):
     assert ('pub', '/diagnostics') in want()
 
 
-def late_joiner(side, kind, topic):
-    """Messages a fresh transient-local (PLAN QoS) subscription gets within a few seconds."""
+def late_joiners(side, kinds):
+    """{topic: messages} that a fresh transient-local (PLAN QoS) subscription per topic of ``kinds``
+    ({topic: message class}, all subscribed at once) gets within a few seconds."""
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.ros_backend import ros_class, ros_qos
     from vsa_cubebot_control.transport import messages as m
-    got = []
-    sub = side.node.create_subscription(ros_class(m.ros_type_name(kind)), topic, got.append, ros_qos(QoS.PLAN))
+    got = {topic: [] for topic in kinds}
+    subs = [side.node.create_subscription(ros_class(m.ros_type_name(kind)), topic, got[topic].append, ros_qos(QoS.PLAN))
+            for topic, kind in kinds.items()]
     try:
-        side.spin_until(lambda: got, 15.0)
+        side.spin_until(lambda: all(got.values()), 15.0)
         side.spin_until(lambda: False, 0.5)     # and nothing more (keep-last 1)
         return got
     finally:
-        side.node.destroy_subscription(sub)
+        for sub in subs:
+            side.node.destroy_subscription(sub)
 
 
 def test_latched_plans_reach_a_late_joiner_once_with_the_same_numbers(sides):
@@ -118,7 +121,7 @@ def test_latched_plans_reach_a_late_joiner_once_with_the_same_numbers(sides):
              '/circle/stiffness_trajectory': m.JointTrajectory, '/circle/preset_trajectory': m.JointTrajectory}
     def joiners(side):    # each side on its own thread (its own rclpy context): side by side
         assert side.spin_until(lambda: all(side.node.count_publishers(t) for t in PLANS), 60)
-        return {topic: late_joiner(side, kind, topic) for topic, kind in kinds.items()}
+        return late_joiners(side, kinds)
     got = on_each(sides, joiners)
     for topic, kind in kinds.items():
         ros, dds = got['ros'][topic], got['dds'][topic]
@@ -136,8 +139,7 @@ def test_latched_plans_reach_a_late_joiner_once_with_the_same_numbers(sides):
 def test_parameters_list_get_accept_and_reject_with_the_same_reason(sides):
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
-    seen = {}
-    for backend, side in sides.items():
+    def calls(side):   # each side on its own thread (its own rclpy context): side by side
         names = side.call(ListParameters, '/trajectory_planner/list_parameters', ListParameters.Request()).result.names
         got = side.call(GetParameters, '/trajectory_planner/get_parameters',
                         GetParameters.Request(names=['circle.radius_mm', 'circle.points']))
@@ -150,8 +152,8 @@ def test_parameters_list_get_accept_and_reject_with_the_same_reason(sides):
         accepted = side.call(SetParameters, '/trajectory_planner/set_parameters', good).results[0]
         after = side.call(GetParameters, '/trajectory_planner/get_parameters',
                           GetParameters.Request(names=['circle.radius_mm'])).values[0].double_value
-        seen[backend] = (set(names), values, rejected.successful, rejected.reason,
-                         accepted.successful, after)
+        return set(names), values, rejected.successful, rejected.reason, accepted.successful, after
+    seen = on_each(sides, calls)
     ros, dds = seen['ros'], seen['dds']
     # rclpy (Jazzy) also declares start_type_description_service (read-only; it starts the
     # ~/get_type_description service, which the dds backend does not serve: doc/transport.md)
