@@ -145,6 +145,7 @@ class Ros2Daemon:
     def __init__(self, domain: int) -> None:
         import tempfile
         self.domain = domain
+        self.final_log = None   # its output once stopped
         self._log = tempfile.NamedTemporaryFile('w+', prefix=f'ros2_daemon_{domain}_', suffix='.log')
         res = subprocess.run(['ros2', 'daemon', 'start', '--debug'], stdout=self._log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, timeout=60, env=ros2_env(domain))
@@ -170,7 +171,7 @@ class Ros2Daemon:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        log = self.log()
+        self.final_log = log = self.log()
         self._log.close()
         assert res.returncode == 0 and res.stdout.strip() == 'The daemon has been stopped', \
             f'ros2 daemon stop (domain {self.domain}) exited {res.returncode}: {res.stdout} {res.stderr[-1000:]}'

@@ -640,6 +640,22 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
             pub.kill()
 
 
+def test_the_cli_calls_went_through_each_graphs_daemon_and_no_daemon_outlives_its_graph(graphs):
+    """The calls above were answered by each domain's ros2 daemon (its log lists the graph queries
+    it served), and once a graph has stopped (test_topic_pub... stops both), ``ros2 daemon stop``
+    has ended its daemon: no process of it is left and ``ros2 daemon status`` says so."""
+    graphs.stop()   # (a no-op after test_topic_pub...)
+    status = {backend: Ros2Call('daemon', 'status', domain=graph.domain) for backend, graph in graphs.started.items()}
+    for backend, graph in graphs.started.items():
+        assert graph.daemon is not None and len(graph.daemon.pids) == 1, backend
+        served = graph.daemon.final_log
+        for query in ('get_node_names_and_namespaces', 'get_topic_names_and_types', 'get_service_names_and_types'):
+            assert query in served, (backend, query, served[-2000:])
+        assert daemon_pids(graph.domain) == [], (backend, daemon_pids(graph.domain))
+        said = status[backend].result().stdout.strip()
+        assert said == 'The daemon is not running', (backend, said)
+
+
 # ---------------------------------------------------------------- bags between rosbag2 and us
 def our_cli(*args, domain: int, timeout: float = 120.0) -> subprocess.CompletedProcess:
     res = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.cli', *map(str, args)], capture_output=True,
