@@ -180,6 +180,20 @@ class Ros2Daemon:
         assert_no_rmw_warnings(log, f'ros2 daemon (domain {self.domain})')
 
 
+def stop_daemon(daemon, domain: int):
+    """Stop a graph's :class:`Ros2Daemon` (``None``: starting it failed; then whatever daemon of
+    ``domain`` runs); its failure (an AssertionError, for the caller to raise after its other
+    checks) or None."""
+    try:
+        if daemon is not None:
+            daemon.stop()
+        elif daemon_pids(domain):
+            ros2('daemon', 'stop', domain=domain, check=False)
+    except AssertionError as exc:
+        return exc
+    return None
+
+
 class Ros2Call:
     """``ros2 ARGS`` started in the background (its output read by a thread): :meth:`done`,
     :meth:`result` (a text CompletedProcess, rmw warnings checked), :meth:`kill`."""

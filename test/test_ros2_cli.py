@@ -26,7 +26,7 @@ import pytest
 import yaml
 from proc_util import REPO, stop
 from ros2_util import (DDS_SETUP_LOCK, RCLPY_MISSING, NodeGroup, Ros2Call, Ros2Daemon, assert_no_rmw_warnings,
-                       daemon_pids, fresh_daemon_domain, fresh_domain, on_each, requires_ros2, ros2, ros2_env)
+                       daemon_pids, fresh_daemon_domain, fresh_domain, on_each, requires_ros2, ros2_env, stop_daemon)
 
 from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S
 
@@ -128,14 +128,7 @@ class Graph:
         for call in self.early.values():   # (those of deselected tests)
             call.kill()
         outputs = self.nodes.close()
-        try:
-            if self.daemon is not None:
-                self.daemon.stop()
-            elif daemon_pids(self.domain):   # (_ready failed while it started one)
-                ros2('daemon', 'stop', domain=self.domain, check=False)
-        except AssertionError as exc:
-            return outputs, exc
-        return outputs, None
+        return outputs, stop_daemon(self.daemon, self.domain)
 
 
 def _ready(g: 'Graph') -> 'Graph':
@@ -178,7 +171,8 @@ class Graphs(dict):
         """Wait until the bag recordings of these graphs (the dds one: :func:`record_bags`) have ended
         (their failures are the bag tests')."""
         from concurrent.futures import wait
-        wait([g.recording for b, g in self.started.items() if g.recording is not None and (b in backends or not backends)])
+        wait([g.recording for b, g in self.started.items()
+              if g.recording is not None and (b in backends or not backends)])
 
     def stop(self, *backends: str) -> None:
         """SIGINT to all nodes of these backends' graphs (default: every one still running), side by

@@ -9,9 +9,10 @@ probes record the servo's torque commands and both nodes' ``~/transition_event``
 backends' graphs, and the servo's and the bridge's transitions, run side by side (each CLI call
 mostly waits for discovery); the tests check what each run saw. The calls go through each
 domain's ros2 daemon, as a user's do. Every CLI call fails on any rmw warning in its stderr, each
-daemon on any in its output, and on outliving ``ros2 daemon stop`` at the end. A real rclpy ``LifecycleNode`` is the reference for the state and
-transition tables and the endpoint types, and the lifecycle_msgs mirrors are compared with
-``ros2 interface show`` and with the installed type hashes.
+daemon on any in its output, and on outliving ``ros2 daemon stop`` at the end. A real rclpy
+``LifecycleNode`` is the reference for the state and transition tables and the endpoint types,
+and the lifecycle_msgs mirrors are compared with ``ros2 interface show`` and with the installed
+type hashes.
 """
 
 import json
@@ -24,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros2_util import (RCLPY_MISSING, NodeGroup, Ros2Call, Ros2Daemon, daemon_pids, fresh_daemon_domain, fresh_domain,
-                       requires_ros2, ros2, ros2_env)
+from ros2_util import (RCLPY_MISSING, NodeGroup, Ros2Call, Ros2Daemon, fresh_daemon_domain, fresh_domain, requires_ros2,
+                       ros2_env, stop_daemon)
 
 pytestmark = [requires_ros2, pytest.mark.integration, pytest.mark.slow]
 
@@ -249,14 +250,7 @@ class Managed:
         for probe in self.probes.values():
             probe.t.shutdown()
         outputs = self.nodes.close()
-        try:
-            if self.daemon is not None:
-                self.daemon.stop()
-            elif daemon_pids(self.domain):   # (wait_listed failed while it started one)
-                ros2('daemon', 'stop', domain=self.domain, check=False)
-        except AssertionError as exc:
-            return outputs, exc
-        return outputs, None
+        return outputs, stop_daemon(self.daemon, self.domain)
 
 
 def wait_listed(g: Managed) -> str:
