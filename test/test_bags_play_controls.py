@@ -345,26 +345,23 @@ def _services_drive_a_player(tmp_path, transport):
         deadline = time.monotonic() + 60
         while 'paused (space' not in player.stderr.readline():  # services are up once this is printed
             assert time.monotonic() < deadline and player.poll() is None, 'the player did not start'
-        # what does not depend on its order runs side by side (each call mostly starts ros2 and waits for
-        # discovery): paused from the start whatever play_next does (it plays one message and stays
-        # paused), play_next and two refused requests (a refusal changes nothing)
-        paused, next_, bad_rate, past_end = _calls(
-            domain, ('is_paused', 'IsPaused'), ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
-            ('seek', 'Seek', '{time: {sec: 99, nanosec: 0}}'))
-        assert 'paused=True' in paused, paused
+        # one call after the other, but for the three below: with both transports' players driven at
+        # once, more calls side by side made this test slower (11 steps in 7: 17.8 and 25.4 s against
+        # 12.3 and 15.5 s on a loaded machine; each ros2 call is mostly CPU for its start-up)
+        assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
+        # play_next and two refused requests (a refusal changes nothing) side by side
+        next_, bad_rate, past_end = _calls(domain, ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
+                                           ('seek', 'Seek', '{time: {sec: 99, nanosec: 0}}'))
         assert 'success=True' in next_ and 'success=False' in bad_rate and 'success=False' in past_end, \
             (next_, bad_rate, past_end)
-        # still paused: where and how fast it goes on, in either order
-        seek, rate = _calls(domain, ('seek', 'Seek', '{time: {sec: 10, nanosec: 0}}'),   # 1 s before the end
-                            ('set_rate', 'SetRate', '{rate: 0.01}'))                      # 0.5 s per message
-        assert 'success=True' in seek and 'success=True' in rate, (seek, rate)
-        got_rate, _ = _calls(domain, ('get_rate', 'GetRate'), ('toggle_paused', 'TogglePaused'))
-        assert 'rate=0.01' in got_rate, got_rate
+        assert 'success=True' in _call(domain, 'seek', 'Seek', '{time: {sec: 10, nanosec: 0}}')   # 1 s before the end
+        assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 0.01}')  # 0.5 s per message
+        assert 'rate=0.01' in _call(domain, 'get_rate', 'GetRate')
+        _call(domain, 'toggle_paused', 'TogglePaused')
         assert 'paused=False' in _call(domain, 'is_paused', 'IsPaused')
         _call(domain, 'pause', 'Pause')
-        # paused again, and the rate for the rest (nothing plays until the resume)
-        paused, fast = _calls(domain, ('is_paused', 'IsPaused'), ('set_rate', 'SetRate', '{rate: 100.0}'))
-        assert 'paused=True' in paused and 'success=True' in fast, (paused, fast)
+        assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
+        assert 'success=True' in _call(domain, 'set_rate', 'SetRate', '{rate: 100.0}')
         _call(domain, 'resume', 'Resume')   # the rest in 0.01 s: the player ends
         _, err = player.communicate(timeout=60)
     finally:
