@@ -622,11 +622,15 @@ def test_topic_pub_target_pose_moves_the_servo(graphs):
     # its `ros2 topic pub` still keeps alive (it has sent its sample: the servo acted on it); so does the
     # dds graph (the last test that uses it, its bags recorded by then); each pub's exit (0, no rmw
     # warning) is checked at the end
-    pubs = []
+    # (a graph's stop -- SIGINT, its nodes' exits, ros2 daemon stop -- runs beside the next graph's check)
+    pubs, stops = [], []
     try:
-        for backend in sorted(graphs, key=lambda b: b != 'ros'):
-            on_both({backend: graphs[backend]}, check)
-            graphs.stop(backend)
+        with ThreadPoolExecutor(len(graphs)) as stopper:
+            for backend in sorted(graphs, key=lambda b: b != 'ros'):
+                on_both({backend: graphs[backend]}, check)
+                stops.append(stopper.submit(graphs.stop, backend))
+        for stopped in stops:
+            stopped.result()
         for pub in pubs:
             pub.result(timeout=60)
     finally:
