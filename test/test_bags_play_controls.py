@@ -296,12 +296,12 @@ def _fixture_srv_dir():
 @requires_ros2
 def test_mirrored_service_types_match_the_installed_rosbag2_interfaces():
     from vsa_cubebot_control.transport import services
-    srv_dir = _fixture_srv_dir()
     # the player's services only: other packages' mirrors (lifecycle_msgs ...) are checked by their own tests
     mirrored = [t for t in services.all_service_types() if t.startswith('rosbag2_interfaces/')]
     assert {t.split('/')[-1] for t in mirrored} >= {'Pause', 'Resume', 'TogglePaused', 'PlayNext', 'SetRate',
                                                      'IsPaused', 'GetRate', 'Seek'}, mirrored
     shown = {t: Ros2Call('interface', 'show', t, domain=0) for t in mirrored}   # side by side: each one starts ros2
+    srv_dir = _fixture_srv_dir()   # (ros2 pkg prefix, meanwhile)
     for ros_type in mirrored:
         name = ros_type.split('/')[-1]
         hashes = {h['type_name']: h['hash_string']
@@ -345,6 +345,9 @@ def _services_drive_a_player(tmp_path, transport):
         deadline = time.monotonic() + 60
         while 'paused (space' not in player.stderr.readline():  # services are up once this is printed
             assert time.monotonic() < deadline and player.poll() is None, 'the player did not start'
+        # one call after the other, but for the three below: with both transports' players driven at
+        # once, more calls side by side made this test slower (11 steps in 7: 17.8 and 25.4 s against
+        # 12.3 and 15.5 s on a loaded machine; each ros2 call is mostly CPU for its start-up)
         assert 'paused=True' in _call(domain, 'is_paused', 'IsPaused')
         # play_next and two refused requests (a refusal changes nothing) side by side
         next_, bad_rate, past_end = _calls(domain, ('play_next', 'PlayNext'), ('set_rate', 'SetRate', '{rate: -1.0}'),
