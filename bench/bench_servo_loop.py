@@ -45,6 +45,10 @@ interval of the pooled ratio (rounds resampled with replacement, a round's runs 
 moves the pooled missed ratio by more than the goal's margin. Defaults 4 rounds x 5 s: ~6 min for
 ``--modes normal,rt --transports dds`` (each run also spends ~10 s starting, discovering, warming up).
 
+``--load-hogs N``: a controlled load, N busy-loop processes (normal scheduling, not pinned) for the
+whole bench, the same for every column, so that "quiet or loaded" can be reproduced; the tables also
+print each process's thread wake-ups per cycle (voluntary context switches, /proc status).
+
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,
 limits+checks, serialise, write, other). ``--baseline DIR``: also the servo node of another
@@ -108,6 +112,44 @@ def cpu_ns(pid: int) -> int:
         except (OSError, ValueError, IndexError):
             pass
     return total
+
+
+def context_switches(pid: int) -> int:
+    """Voluntary context switches (a thread blocked: one per wake-up) of every thread of a process so
+    far (/proc/<pid>/task/*/status), 0 if gone."""
+    total = 0
+    try:
+        tasks = os.listdir(f'/proc/{pid}/task')
+    except OSError:
+        return 0
+    for task in tasks:
+        try:
+            with open(f'/proc/{pid}/task/{task}/status') as fh:
+                for line in fh:
+                    if line.startswith('voluntary_ctxt_switches:'):
+                        total += int(line.split()[1])
+                        break
+        except (OSError, ValueError, IndexError):
+            pass
+    return total
+
+
+def start_hogs(count: int) -> list:
+    """``count`` busy-loop processes (normal scheduling, not pinned) that run for the whole bench: a
+    controlled load, the same for every column."""
+    # (each exits within ~10 ms once this bench is gone, however it ended: no orphaned busy loop)
+    spin = 'import os\nparent = os.getppid()\nwhile os.getppid() == parent:\n    for _ in range(200000):\n        pass\n'
+    return [subprocess.Popen([sys.executable, '-c', spin], stdin=subprocess.DEVNULL,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(count)]
+
+
+def stop_hogs(hogs: list) -> None:
+    for proc in hogs:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+
+
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
 RT_ENV = {runner.RT_ENV_VAR: '20', runner.DMA_LATENCY_ENV_VAR: '0', runner.LOCK_MEMORY_ENV_VAR: '1'}
@@ -176,11 +218,14 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     time.sleep(2.5)                                          # discovery + the sim's 1 s warm-up
     if sim.poll() is None and other.poll() is None:
         t0, c0, s0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid)
+        w0, v0 = context_switches(other.pid), context_switches(sim.pid)
         end = t0 + args.seconds
         while time.monotonic() < end and sim.poll() is None and other.poll() is None:
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
         wall = time.monotonic() - t0
-        cpu = {'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall}
+        cpu = {'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
+               'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
+               'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
     stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
     errors, notes = [], set()
     # the sim (which does the bookkeeping) stops first: stopping the servo first left the sim counting
@@ -216,6 +261,8 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         rate = int(raw['checked']) / max((stop_ns - int(raw['first_counted_ns'])) * 1e-9, 1e-3)
         raw['cpu_us'] = cpu['cpu_ns_per_s'] / rate * 1e-3
         raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
+        raw['wakeups'] = cpu['wakeups_per_s'] / rate
+        raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
     missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
     print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
     raw['notes'] = notes
@@ -240,7 +287,11 @@ def pooled(runs: list) -> dict:
     per_run = ' '.join(f'{100.0 * int(r["missed"]) / max(int(r["checked"]), 1):.2f}' for r in runs)
     cpu = [r['cpu_us'] for r in runs if 'cpu_us' in r]
     sim_cpu = [r['sim_cpu_us'] for r in runs if 'sim_cpu_us' in r]
+    wakeups = [r['wakeups'] for r in runs if 'wakeups' in r]
+    sim_wakeups = [r['sim_wakeups'] for r in runs if 'sim_wakeups' in r]
     return {'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
+            'wakeups': float(np.mean(wakeups)) if wakeups else float('nan'),
+            'sim_wakeups': float(np.mean(sim_wakeups)) if sim_wakeups else float('nan'),
             'sim_cpu_us': float(np.mean(sim_cpu)) if sim_cpu else float('nan'), 'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
             'missed': 100.0 * total('missed') / checked, 'per_run': per_run,
             'late_answers': 100.0 * np.count_nonzero(lat_ms > 1.0) / checked,
@@ -381,6 +432,9 @@ def main() -> int:
                         'node with stage timers (bench/servo_profile_node.py) in the loop, --rounds runs per mode')
     parser.add_argument('--baseline', metavar='DIR', help='also run the servo node of the checkout in DIR (e.g. '
                         '`git archive <commit> | tar -x -C DIR`), interleaved with the others: before vs after')
+    parser.add_argument('--load-hogs', type=int, default=0, metavar='N',
+                        help='a controlled load: N busy-loop processes (normal scheduling, not pinned) running for '
+                        'the whole bench, the same for every column (default 0)')
     parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
                         help='latency CCDF plot (PNG)')
     args = parser.parse_args()
@@ -398,11 +452,24 @@ def main() -> int:
             or not partners or any(p not in PARTNERS for p in partners):
         parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --transports dds, ros; --partners echo, servo, echo2; "
                      "--rounds >= 1; --seconds > 0")
+    if args.load_hogs < 0:
+        parser.error('--load-hogs takes a count >= 0')
     if 'ros' in transports and not have_ros:
         parser.error('--transports ros: rclpy does not import (source ROS 2 first, e.g. bash tools/with_ros2.sh ...)')
     if not have_ros:
         print('(rclpy does not import here: dds columns only; run through tools/with_ros2.sh for the rclpy columns)')
     started = time.monotonic()
+    hogs = start_hogs(args.load_hogs)
+    if hogs:
+        print(f'controlled load: {len(hogs)} busy-loop process(es) for the whole run')
+    try:
+        return run_bench(args, modes, partners, transports, started)
+    finally:
+        stop_hogs(hogs)
+
+
+def run_bench(args: argparse.Namespace, modes: list, partners: list, transports: list, started: float) -> int:
+    """The interleaved runs and the tables of :func:`main`."""
     order = [(mode, partner, tr) for _ in range(args.rounds) for mode in modes for partner in partners
              for tr in transports]
     runs: dict = {}
@@ -420,7 +487,8 @@ def main() -> int:
                     which = f'the servo of {args.baseline} (baseline)' if partner == 'profiled_baseline' else \
                         'this checkout\'s servo'
                     print_breakdown(runs[(mode, partner, tr)], f'{mode}, {tr}; {which}')
-        print(f'(load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; {time.monotonic() - started:.0f} s)')
+        hogs = f', {args.load_hogs} of them from --load-hogs' if args.load_hogs else ''
+        print(f'(load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores; {time.monotonic() - started:.0f} s)')
         return 0
     results = {key: pooled(r) for key, r in runs.items()}
     print()
@@ -441,6 +509,8 @@ def main() -> int:
             ('  misses in the longest stalls', 'longest', None, '{}'),
             ('process CPU per cycle (us)', 'cpu_us', None, '{:.1f}'),
             ('sim process CPU per cycle (us)', 'sim_cpu_us', None, '{:.1f}'),
+            ('process thread wake-ups per cycle', 'wakeups', None, '{:.2f}'),
+            ('sim thread wake-ups per cycle', 'sim_wakeups', None, '{:.2f}'),
             ('stale steps, old definition (%)', 'stale', None, '{:.3f}'),
             ('sim ticks > 0.5 ms late (%)', 'late_ticks', None, '{:.3f}'),
             ('sim timer overruns (> 20 steps)', 'overruns', None, '{}'),
@@ -497,8 +567,9 @@ def main() -> int:
                           f'({base["missed"] / e["missed"] if e["missed"] else float("inf"):.2f}x echo), p99 '
                           f'{base["p99"]:.3f} ms ({base["p99"] / e["p99"]:.2f}x), CPU {base["cpu_us"]:.1f} us '
                           f'({base["cpu_us"] / e["cpu_us"]:.2f}x)')
+    hogs = f', {args.load_hogs} of them from --load-hogs' if args.load_hogs else ''
     print(f'(servo/goal < 1 meets the goal (servo on {transports[0]}); servo/echo compares the servo with the floor '
-          f'measured in the same session; ros/dds is the rclpy figure over the dds one. Load average now: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; '
+          f'measured in the same session; ros/dds is the rclpy figure over the dds one. Load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores; '
           f'{time.monotonic() - started:.0f} s)')
     plot(results, args.plot, args.algorithm)
     print(f'plot: {args.plot}')

@@ -157,7 +157,8 @@ def profiled_node(path: str):
             return callback(*args)
         sub.callback = on_state
         prof.wrap(sub, 'callback', 'other')
-        prof.wrap(node, '_cycle', 'other')
+        for attr in ('_cycle', '_command', '_after_command'):   # (an older checkout has only _cycle)
+            prof.wrap(node, attr, 'other')
         prof.wrap(node.mapper, 'map', 'joint-name mapping')
         srv = node.servo
         prof.wrap(srv, 'step', 'limits+checks')

@@ -179,6 +179,19 @@ def test_float64_multi_array_bytes_and_decode(msg):
     assert _same(back, theirs)
 
 
+@FUZZ
+@given(label=_TEXT, size=st.integers(0, 2**32 - 1), stride=st.integers(0, 2**32 - 1),
+       offset=st.integers(0, 2**32 - 1), data=_F64S)
+def test_one_dim_array_bytes_equal_cyclonedds_and_rosbags(label, size, stride, offset, data):
+    """A one-dimension layout (the servo's effort command: one struct call) = cyclonedds' and rosbags' bytes."""
+    msg = m.Float64MultiArray(layout=m.MultiArrayLayout(dim=[m.MultiArrayDimension(label, size, stride)],
+                                                        data_offset=offset), data=data)
+    ours = fc.one_dim_array_bytes(label, size, stride, data, offset)
+    _bytes_equal_cyclonedds_and_rosbags(ours, msg, _rosbags_array(msg), 'std_msgs/msg/Float64MultiArray')
+    assert fc.one_dim_array_bytes(label, size, stride, data, offset) == ours    # again, through the layout cache
+    assert fc.encode_float64_multi_array(msg) == ours
+
+
 def test_plain_messages_take_the_fixed_path(monkeypatch):
     """No silent fallback: with the generic decoders disabled, plain messages still decode."""
     js = m.JointState(header=m.Header(stamp=m.Time(sec=5, nanosec=7), frame_id='f'),

@@ -32,9 +32,10 @@ def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
 
 
 def quaternion_xyzw(R: np.ndarray) -> Tuple[float, float, float, float]:
-    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation matrix (geometry_msgs order)."""
-    w, x, y, z = quaternion_wxyz(R)
-    return float(x), float(y), float(z), float(w)
+    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation matrix (geometry_msgs order): the
+    values of :func:`quaternion_wxyz`, as floats, without its arrays (the servo's 100 Hz feedback)."""
+    x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).normalized().coeffs().tolist()
+    return (x, y, z, w) if w >= 0 else (-x, -y, -z, -w)
 
 
 def matrix_from_wxyz(q) -> np.ndarray:

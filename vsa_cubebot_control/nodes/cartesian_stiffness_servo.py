@@ -56,6 +56,7 @@ from typing import Any, List, Mapping, Optional
 import numpy as np
 
 from ..errors import InputError, VsaCubebotError
+from ..rotations import quaternion_xyzw
 from ..arm_setup import load_arm
 from ..servo.parameters import PARAMETERS
 from ..servo.servo import CartesianStiffnessServo, JointStateMapper
@@ -148,6 +149,7 @@ class CartesianStiffnessServoNode:
         self._cycle_us_max = 0.0
         self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(n, 0)]), data=[0.0] * n)
         self._cmd_dim = self._msg.layout.dim[0]   # its label names each command's source stamp
+        self._cycle_t0 = 0.0
         self._zero3 = np.zeros(3)
         self._stale_timeout = float(values['stale_timeout'])
         self._max_future_ns = int(float(values['max_future_stamp']) * 1e9)
@@ -289,10 +291,15 @@ class CartesianStiffnessServoNode:
         self._state_stamp_ns = ns if ns else now_ns
         self._state_time = self._state_stamp_ns * 1e-9
         self._received_time = now_ns * 1e-9
+        if self.trigger != 'joint_state':
+            self._last_state_mono = time.monotonic()
+            return
+        # the command first: what does not change it (the watchdog's clock and timer) comes after the write
+        commanded = self._command()
         self._last_state_mono = time.monotonic()
-        if self.trigger == 'joint_state':
-            self._watchdog.reset()
-            self._cycle()
+        self._watchdog.reset()
+        if commanded:
+            self._after_command()
 
     def _on_target(self, msg: PoseStamped) -> None:
         frame = msg.header.frame_id
@@ -333,20 +340,29 @@ class CartesianStiffnessServoNode:
             self.publish_diagnostics()
 
     def _cycle(self) -> None:
+        if self._command():
+            self._after_command()
+
+    def _command(self) -> bool:
+        """The critical path of a cycle: step the servo, write the command; True if one went out."""
         if not self._commanding:                  # unconfigured / finalized: no torque command at all
-            return
-        t0 = time.perf_counter()
+            return False
+        self._cycle_t0 = time.perf_counter()
         now = self.t.now()
         with self._lock:
             tau = self.servo.step(self._q, self._qdot, now, self._state_time, self._received_time)
         data = tau.tolist()
         if not math.isfinite(sum(data)):          # the core guarantees this; never publish a NaN / inf
-            return
+            return False
         msg = self._msg
         self._cmd_dim.label = command_label(self._state_stamp_ns)
         msg.data = data
         self.cmd_pub.publish(msg)
-        with self._lock:                          # the bookkeeping comes after the command is out
+        return True
+
+    def _after_command(self) -> None:
+        """A cycle's bookkeeping, after its command is out: counters, mode changes, feedback, diagnostics."""
+        with self._lock:
             status = self.servo.status
             mode, reason = status.mode, status.reason
             flags = status.saturated              # (in most cycles the core's shared all-False no_flags)
@@ -374,14 +390,14 @@ class CartesianStiffnessServoNode:
             self._publish_feedback(mode == 'servo')
         if self._diagnostics_due:
             self.publish_diagnostics()
-        self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - t0) * 1e6)
+        self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - self._cycle_t0) * 1e6)
 
     def _publish_feedback(self, servoing: bool) -> None:
         """~/current_pose and ~/commanded_wrench (stamped with the joint state's stamp), written as
         fixed_cdr's bytes of the PoseStamped and WrenchStamped without building the messages."""
         sec, nanosec = divmod(self._state_stamp_ns, 1_000_000_000)
-        p, _ = self.servo.current_pose()
-        qx, qy, qz, qw = self.servo.quaternion('xyzw').tolist()
+        p, R = self.servo.current_pose()
+        qx, qy, qz, qw = quaternion_xyzw(R)         # (= servo.quaternion('xyzw'), without its arrays)
         x, y, z = p.tolist()
         self.pose_pub.publish_serialized(stamped_doubles_bytes(sec, nanosec, self.reference_frame,
                                                                (x, y, z, qx, qy, qz, qw)))

@@ -108,6 +108,9 @@ def encode_float64_multi_array(msg: Float64MultiArray) -> bytes:
     try:
         layout = msg.layout
         dims = layout.dim
+        if len(dims) == 1:              # (the effort command's layout: one struct call)
+            dim = dims[0]
+            return one_dim_array_bytes(dim.label, dim.size, dim.stride, msg.data, layout.data_offset)
         parts = [_LE_HEADER, _U32.pack(len(dims))]
         off = 4
         for dim in dims:
@@ -122,6 +125,28 @@ def encode_float64_multi_array(msg: Float64MultiArray) -> bytes:
         return b''.join(parts)
     except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError):
         return msg.serialize()
+
+
+_one_dim: Dict[Tuple[int, int], struct.Struct] = {}
+
+
+def one_dim_array_bytes(label: str, size: int, stride: int, values: Sequence[float], data_offset: int = 0) -> bytes:
+    """XCDR1 bytes of a Float64MultiArray with one layout dimension (``label``, ``size``, ``stride``),
+    ``data_offset`` and ``values`` (floats) in one ``struct`` call (a layout cached per label length
+    and value count): :func:`encode_float64_multi_array`'s path for the servo's effort command.
+    Raises struct.error / UnicodeEncodeError for what the message could not hold either."""
+    raw = label.encode('utf-8')
+    n = len(values)
+    key = (len(raw), n)
+    layout = _one_dim.get(key)
+    if layout is None:
+        # payload: u32 dims | u32 len, label, NUL, pad to 4 | u32 size, u32 stride | u32 data_offset | u32 n
+        # | pad to 8 | n float64
+        end = 8 + len(raw) + 1
+        pad = -end & 3
+        off = end + pad + 16
+        layout = _one_dim[key] = struct.Struct(f'<4sII{len(raw)}s{1 + pad}xIIII{-off & 7 if n else 0}x{n}d')
+    return layout.pack(_LE_HEADER, 1, len(raw) + 1, raw, size, stride, data_offset, n, *values)
 
 
 def stamped_doubles_bytes(sec: int, nanosec: int, frame_id: str, values: Sequence[float]) -> bytes:
