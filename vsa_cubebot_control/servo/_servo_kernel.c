@@ -4,8 +4,9 @@
  * calls, done here in one: tool pose and Jacobian from Pinocchio's data (data.J, data.oMi, read
  * through live numpy views), pose error (Pinocchio's log3 algorithm), error clamp, elbow angle and
  * its Jacobian row, the six laws (2) (6) (7) (8) (9) (11), gravity and friction compensation,
- * torque-rate and torque limits. Pinocchio itself (computeJointJacobians / computeAllTerms,
- * computeGeneralizedGravity) is still called from Python before: this file only reads its results.
+ * torque-rate and torque limits. Pinocchio itself (computeJointJacobians / computeAllTerms) is still
+ * called from Python before: this file reads its results, and computes g(q) from them (own_gravity:
+ * one boost.python call per cycle less than computeGeneralizedGravity).
  *
  * No ROS, no numpy C API: buffers through the Python buffer protocol, float64, any strides.
  * Anything unusual (non-finite or non-physical input, a rotation error near pi, an unhealthy
@@ -560,10 +561,18 @@ typedef struct {
     int have_last_tau, have_last_raw;
     Arg p[NPERS];
     Arg a[NARGS];
+    /* own gravity (set_gravity): g(q) from data.J and data.oMi, no computeGeneralizedGravity call */
+    int own_gravity;
+    double mass[NMAX], lever[NMAX * 3], gravity[3];
+    Arg jr[NMAX], jt[NMAX];  /* live views of data.oMi[1..n] rotation and translation */
 } Kernel;
 
 static void Kernel_dealloc(Kernel *self)
 {
+    for (int i = 0; i < NMAX; i++) {
+        arg_release(&self->jr[i]);
+        arg_release(&self->jt[i]);
+    }
     for (int i = 0; i < NPERS; i++)
         arg_release(&self->p[i]);
     for (int i = 0; i < NARGS; i++)
@@ -632,6 +641,7 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
     self->have_last_tau = 0;
     self->have_last_raw = 0;
     self->last_t = 0.0;
+    self->own_gravity = 0;
     return 0;
 }
 
@@ -707,6 +717,68 @@ static PyObject *Kernel_limit(Kernel *self, PyObject *const *args, Py_ssize_t na
 }
 
 /* reset(): forget the limit state (no last command). */
+/* Generalized gravity g(q) = -sum_i m_i J_ci^T a_g of the chain, from what computeJointJacobians (or
+ * computeAllTerms) left in data: body i's centre of mass c_i = oMi[i] lever_i (world), and the velocity
+ * of c_i per unit of joint j (j <= i, the chain's support) = v_j + w_j x c_i, (v_j; w_j) column j of
+ * data.J (world frame, at the origin). Pinocchio's computeGeneralizedGravity (RNEA) gives the same to
+ * rounding (~1e-15 relative); test/test_servo_fast_path.py holds the cycle to 1e-12 against it. */
+static void own_gravity(const Kernel *self, double *g)
+{
+    const int n = self->n;
+    const Arg *J = &self->p[P_DATA_J];
+    double f[NMAX][3], c[NMAX][3];
+    for (int i = 0; i < n; i++) {
+        const double *l = &self->lever[3 * i];
+        for (int r = 0; r < 3; r++) {
+            c[i][r] = at1(&self->jt[i], r) + at2(&self->jr[i], r, 0) * l[0] + at2(&self->jr[i], r, 1) * l[1]
+                      + at2(&self->jr[i], r, 2) * l[2];
+            f[i][r] = self->mass[i] * self->gravity[r];
+        }
+    }
+    for (int j = 0; j < n; j++) {
+        double v[3], w[3], s = 0.0;
+        for (int r = 0; r < 3; r++) {
+            v[r] = at2(J, r, j);
+            w[r] = at2(J, 3 + r, j);
+        }
+        for (int i = j; i < n; i++) {
+            double u[3];
+            cross(w, c[i], u);
+            s += f[i][0] * (v[0] + u[0]) + f[i][1] * (v[1] + u[1]) + f[i][2] * (v[2] + u[2]);
+        }
+        g[j] = -s;
+    }
+}
+
+/* set_gravity(masses, levers, gravity, rotations, translations): the cycle computes g(q) itself (see
+ * own_gravity) from then on; masses (n), levers (n x 3, each body's centre of mass in its joint frame),
+ * gravity (3, model.gravity.linear), rotations / translations: tuples of the n live views of
+ * data.oMi[1..n]. */
+static PyObject *Kernel_set_gravity(Kernel *self, PyObject *args)
+{
+    const int n = self->n;
+    PyObject *masses, *levers, *grav, *rots, *trs;
+    if (!PyArg_ParseTuple(args, "OOOOO", &masses, &levers, &grav, &rots, &trs))
+        return NULL;
+    if (!PyTuple_Check(rots) || !PyTuple_Check(trs) || PyTuple_GET_SIZE(rots) != n || PyTuple_GET_SIZE(trs) != n) {
+        PyErr_Format(PyExc_ValueError, "set_gravity: rotations and translations must be tuples of %d arrays", n);
+        return NULL;
+    }
+    Arg tmp = {0};
+    if (read_vec(masses, self->mass, n, "masses") || read_vec(grav, self->gravity, 3, "gravity"))
+        return NULL;
+    if (arg_get(&tmp, levers, 0, "levers", 2, n, 3) < 0)
+        return NULL;
+    load2(&tmp, self->lever, n, 3);
+    arg_release(&tmp);
+    for (int i = 0; i < n; i++)
+        if (arg_get(&self->jr[i], PyTuple_GET_ITEM(rots, i), 0, "oMi rotation", 2, 3, 3) < 0
+            || arg_get(&self->jt[i], PyTuple_GET_ITEM(trs, i), 0, "oMi translation", 1, 3, 0) < 0)
+            return NULL;
+    self->own_gravity = 1;
+    Py_RETURN_NONE;
+}
+
 static PyObject *Kernel_reset(Kernel *self, PyObject *unused)
 {
     self->have_last_tau = 0;
@@ -970,8 +1042,11 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
             s += Kp[i * 6 + k] * e[k];
         w[i] = s;
     }
-    for (int i = 0; i < n; i++)
-        g[i] = at1(&P[P_G], i);
+    if (self->own_gravity)
+        own_gravity(self, g);
+    else
+        for (int i = 0; i < n; i++)
+            g[i] = at1(&P[P_G], i);
     int needs_M = law == 2 || law == 8 || law == 11 || ns_on;
     if (needs_M)
         for (int i = 0; i < n; i++)
@@ -1214,6 +1289,7 @@ static PyMethodDef Kernel_methods[] = {
     {"cycle", (PyCFunction)(void (*)(void))Kernel_cycle, METH_FASTCALL, "one servo cycle (see servo/kernel.py)"},
     {"limit", (PyCFunction)(void (*)(void))Kernel_limit, METH_FASTCALL, "rate and torque limits of a raw torque"},
     {"reset", (PyCFunction)Kernel_reset, METH_NOARGS, "forget the last command"},
+    {"set_gravity", (PyCFunction)Kernel_set_gravity, METH_VARARGS, "compute g(q) in the cycle (see own_gravity)"},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef Kernel_getset[] = {

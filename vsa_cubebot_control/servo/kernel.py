@@ -1,9 +1,10 @@
 """The compiled servo cycle: :class:`CompiledCycle` drives the C extension ``_servo_kernel``.
 
-``CartesianStiffnessServo(kernel='auto')`` (the default) runs each ordinary cycle as two
-Pinocchio calls (``computeJointJacobians`` or ``computeAllTerms``, then
-``computeGeneralizedGravity``) and one C call that reads Pinocchio's results through live numpy
-views of the servo's ``pin.Data`` and does the rest of the cycle: tool pose and Jacobian, pose
+``CartesianStiffnessServo(kernel='auto')`` (the default) runs each ordinary cycle as one
+Pinocchio call (``computeJointJacobians`` or ``computeAllTerms``) and one C call that reads
+Pinocchio's results through live numpy views of the servo's ``pin.Data`` and does the rest of the
+cycle: the generalized gravity from data.J and data.oMi (what ``computeGeneralizedGravity`` gives,
+to rounding; one boost.python call less), tool pose and Jacobian, pose
 error (Pinocchio's log3), error clamp, elbow row, the law, gravity and friction compensation, rate
 and torque limits. The issue-15 features run in the same call: the command filter's cycle (target
 path with Pinocchio's exp3, stiffness path, law (8)'s damping of a changed stiffness), the
@@ -135,6 +136,12 @@ class CompiledCycle:
             float(el.min_reference_offset) if el is not None else 0.0,
             float(NULL_MODE_OMEGA2), kind, np.array(fa, float), np.array(fb, float), np.array(fc, float),
             np.array(fd, float), float(vs), views)
+        # g(q) in the C cycle from data.J and data.oMi (the same as computeGeneralizedGravity to rounding):
+        # one boost.python call per cycle less
+        self._k.set_gravity(np.array([model.inertias[j].mass for j in range(1, n + 1)]),
+                            np.array([model.inertias[j].lever for j in range(1, n + 1)]),
+                            np.array(model.gravity.linear), tuple(oMi[j].rotation for j in range(1, n + 1)),
+                            tuple(oMi[j].translation for j in range(1, n + 1)))
         self._model = model
         self._n = n
         self._shape = (n,)
@@ -201,7 +208,6 @@ class CompiledCycle:
             pin.computeJointJacobians(model, data, q)
             if ns.active:
                 pin.crba(model, data, q)        # M for the null-space solves (upper triangle)
-        pin.computeGeneralizedGravity(model, data, q)
         features = ns.active or jl.active or pose_pending or stiffness_pending or (code == 8 and s._damping_stale)
         if features:                            # (None: the plain cycle, no feature arguments to pass)
             # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
