@@ -129,13 +129,17 @@ class JointStateMapper:
         self.joint_names = tuple(joint_names)
         self._index: Optional[np.ndarray] = None
         self._names: Optional[tuple] = None
+        self._own_order: Optional[tuple] = None       # the last names tuple found equal to joint_names
         self._no_velocity = np.zeros(0)
 
     def map(self, names: Sequence[str], positions: Sequence[float], velocities: Sequence[float]):
         """(q, qdot) in servo order; missing velocities -> an empty qdot (the servo falls back and says
         so); missing joints raise InputError."""
-        names = tuple(names)
-        if names == self.joint_names:                  # the usual case: the servo's own order, no extras
+        if names is not self._own_order:              # (the decoder hands over one tuple while names repeat)
+            names = tuple(names)
+            if names == self.joint_names:
+                self._own_order = names
+        if names is self._own_order:                   # the usual case: the servo's own order, no extras
             n = len(names)
             pos = np.array(positions, dtype=float)
             if pos.shape != (n,):
