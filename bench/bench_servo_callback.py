@@ -91,7 +91,7 @@ def main() -> int:
                     return kernel.limit(*a)
             compiled._k = Capture()
             now = servo_tr.now()
-            compiled.step(q, qdot, now, now, now)
+            getattr(compiled, '_step_general', compiled.step)(q, qdot, now, now, now)   # (the Python glue: the C call)
             compiled._k = kernel
 
         def compiled_step(_data):
