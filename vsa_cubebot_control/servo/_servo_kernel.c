@@ -4,9 +4,10 @@
  * calls, done here in one: tool pose and Jacobian from Pinocchio's data (data.J, data.oMi, read
  * through live numpy views), pose error (Pinocchio's log3 algorithm), error clamp, elbow angle and
  * its Jacobian row, the six laws (2) (6) (7) (8) (9) (11), gravity and friction compensation,
- * torque-rate and torque limits. Pinocchio itself (computeJointJacobians / computeAllTerms) is still
- * called from Python before: this file reads its results, and computes g(q) from them (own_gravity:
- * one boost.python call per cycle less than computeGeneralizedGravity).
+ * torque-rate and torque limits. For the laws with M Pinocchio's computeAllTerms is called from
+ * Python before and this file reads its results; for the others on a revolute-z chain it computes
+ * the joint placements and Jacobians itself (own_fk, as computeJointJacobians), and g(q) always
+ * (own_gravity, as computeGeneralizedGravity): no boost.python call for those cycles.
  *
  * No ROS, no numpy C API: buffers through the Python buffer protocol, float64, any strides.
  * Anything unusual (non-finite or non-physical input, a rotation error near pi, an unhealthy
@@ -565,6 +566,13 @@ typedef struct {
     int own_gravity;
     double mass[NMAX], lever[NMAX * 3], gravity[3];
     Arg jr[NMAX], jt[NMAX];  /* live views of data.oMi[1..n] rotation and translation */
+    /* own forward kinematics (set_kinematics; a chain of revolute-z joints): data.oMi and data.J as
+     * computeJointJacobians leaves them, computed here (cycle's fk argument), in fk_* behind Args */
+    int own_fk;
+    double pl_R[NMAX][9], pl_t[NMAX][3];   /* model.jointPlacements[1..n] */
+    double fk_R[NMAX][9], fk_t[NMAX][3], fk_J[6 * NMAX];
+    Py_ssize_t st_R[2], st_t[1], st_J[2];
+    Arg fkR[NMAX], fkT[NMAX], fkJ;
 } Kernel;
 
 static void Kernel_dealloc(Kernel *self)
@@ -642,6 +650,7 @@ static int Kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
     self->have_last_raw = 0;
     self->last_t = 0.0;
     self->own_gravity = 0;
+    self->own_fk = 0;
     return 0;
 }
 
@@ -722,16 +731,15 @@ static PyObject *Kernel_limit(Kernel *self, PyObject *const *args, Py_ssize_t na
  * of c_i per unit of joint j (j <= i, the chain's support) = v_j + w_j x c_i, (v_j; w_j) column j of
  * data.J (world frame, at the origin). Pinocchio's computeGeneralizedGravity (RNEA) gives the same to
  * rounding (~1e-15 relative); test/test_servo_fast_path.py holds the cycle to 1e-12 against it. */
-static void own_gravity(const Kernel *self, double *g)
+static void own_gravity(const Kernel *self, const Arg *J, const Arg *jr, const Arg *jt, double *g)
 {
     const int n = self->n;
-    const Arg *J = &self->p[P_DATA_J];
     double f[NMAX][3], c[NMAX][3];
     for (int i = 0; i < n; i++) {
         const double *l = &self->lever[3 * i];
         for (int r = 0; r < 3; r++) {
-            c[i][r] = at1(&self->jt[i], r) + at2(&self->jr[i], r, 0) * l[0] + at2(&self->jr[i], r, 1) * l[1]
-                      + at2(&self->jr[i], r, 2) * l[2];
+            c[i][r] = at1(&jt[i], r) + at2(&jr[i], r, 0) * l[0] + at2(&jr[i], r, 1) * l[1]
+                      + at2(&jr[i], r, 2) * l[2];
             f[i][r] = self->mass[i] * self->gravity[r];
         }
     }
@@ -779,6 +787,81 @@ static PyObject *Kernel_set_gravity(Kernel *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* Forward kinematics of the chain of revolute-z joints at q, as computeJointJacobians computes it:
+ * liMi = placement_j * Rz(q_j), oMi[j] = oMi[j-1] * liMi, data.J column j = oMi[j].act(S) with S the
+ * unit angular velocity about the joint's z: (t_j x w_j; w_j), w_j = R_j e_z (world frame, at the
+ * origin). Into fk_R, fk_t, fk_J (the same to rounding). */
+static void own_fk(Kernel *self, const double *q)
+{
+    const int n = self->n;
+    double Rp[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, tp[3] = {0, 0, 0};
+    for (int j = 0; j < n; j++) {
+        const double *PR = self->pl_R[j], *Pt = self->pl_t[j];
+        double c = cos(q[j]), s = sin(q[j]);
+        double L[9];                         /* placement rotation * Rz(q) */
+        for (int r = 0; r < 3; r++) {
+            L[r * 3 + 0] = PR[r * 3 + 0] * c + PR[r * 3 + 1] * s;
+            L[r * 3 + 1] = -PR[r * 3 + 0] * s + PR[r * 3 + 1] * c;
+            L[r * 3 + 2] = PR[r * 3 + 2];
+        }
+        double *R = self->fk_R[j], *t = self->fk_t[j];
+        for (int r = 0; r < 3; r++) {
+            for (int k = 0; k < 3; k++)
+                R[r * 3 + k] = Rp[r * 3 + 0] * L[0 * 3 + k] + Rp[r * 3 + 1] * L[1 * 3 + k] + Rp[r * 3 + 2] * L[2 * 3 + k];
+            t[r] = Rp[r * 3 + 0] * Pt[0] + Rp[r * 3 + 1] * Pt[1] + Rp[r * 3 + 2] * Pt[2] + tp[r];
+        }
+        double w[3] = {R[2], R[5], R[8]}, v[3];
+        cross(t, w, v);
+        for (int r = 0; r < 3; r++) {
+            self->fk_J[r * n + j] = v[r];
+            self->fk_J[(3 + r) * n + j] = w[r];
+        }
+        memcpy(Rp, R, sizeof Rp);
+        memcpy(tp, t, sizeof tp);
+    }
+}
+
+static void fake_arg(Arg *a, double *buf, Py_ssize_t *strides, int ndim)
+{
+    memset(a, 0, sizeof *a);
+    a->view.buf = buf;
+    a->view.strides = strides;
+    a->view.ndim = ndim;
+}
+
+/* set_kinematics(rotations, translations): model.jointPlacements[1..n] (n x 3 x 3, n x 3) of a chain of
+ * revolute-z joints; then a cycle with fk true computes data.oMi and data.J itself (own_fk). */
+static PyObject *Kernel_set_kinematics(Kernel *self, PyObject *args)
+{
+    const int n = self->n;
+    PyObject *rots, *trs;
+    if (!PyArg_ParseTuple(args, "OO", &rots, &trs))
+        return NULL;
+    if (!PyTuple_Check(rots) || !PyTuple_Check(trs) || PyTuple_GET_SIZE(rots) != n || PyTuple_GET_SIZE(trs) != n) {
+        PyErr_Format(PyExc_ValueError, "set_kinematics: rotations and translations must be tuples of %d arrays", n);
+        return NULL;
+    }
+    for (int j = 0; j < n; j++) {
+        Arg tmp = {0};
+        if (arg_get(&tmp, PyTuple_GET_ITEM(rots, j), 0, "placement rotation", 2, 3, 3) < 0)
+            return NULL;
+        load2(&tmp, self->pl_R[j], 3, 3);
+        arg_release(&tmp);
+        if (read_vec(PyTuple_GET_ITEM(trs, j), self->pl_t[j], 3, "placement translation"))
+            return NULL;
+    }
+    self->st_R[0] = 3 * sizeof(double), self->st_R[1] = sizeof(double);
+    self->st_t[0] = sizeof(double);
+    self->st_J[0] = n * sizeof(double), self->st_J[1] = sizeof(double);
+    for (int j = 0; j < n; j++) {
+        fake_arg(&self->fkR[j], self->fk_R[j], self->st_R, 2);
+        fake_arg(&self->fkT[j], self->fk_t[j], self->st_t, 1);
+    }
+    fake_arg(&self->fkJ, self->fk_J, self->st_J, 2);
+    self->own_fk = 1;
+    Py_RETURN_NONE;
+}
+
 static PyObject *Kernel_reset(Kernel *self, PyObject *unused)
 {
     self->have_last_tau = 0;
@@ -803,8 +886,8 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
 {
     const int n = self->n;
     int err = 0;
-    if (nargs != 32) {
-        PyErr_SetString(PyExc_TypeError, "cycle() takes 32 arguments");
+    if (nargs != 33) {
+        PyErr_SetString(PyExc_TypeError, "cycle() takes 33 arguments");
         return NULL;
     }
     long law = PyLong_AsLong(args[0]);
@@ -855,6 +938,27 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
     }
     if (!isfinite(t))
         return PyLong_FromLong(BAD_INPUT);
+    /* args[32]: the kinematics from own_fk instead of the views of data (no computeJointJacobians call) */
+    int fk = PyObject_IsTrue(args[32]);
+    if (fk < 0)
+        return NULL;
+    if (fk && !self->own_fk) {
+        PyErr_SetString(PyExc_ValueError, "cycle: fk without set_kinematics");
+        return NULL;
+    }
+    Arg Pfk[NPERS];
+    if (fk) {
+        own_fk(self, q);
+        memcpy(Pfk, self->p, sizeof Pfk);
+        Pfk[P_DATA_J] = self->fkJ;
+        Pfk[P_R_PAR] = self->fkR[self->par - 1];
+        Pfk[P_T_PAR] = self->fkT[self->par - 1];
+        if (self->elbow[0] > 0) {
+            Pfk[P_S] = self->fkT[self->elbow[0] - 1];
+            Pfk[P_E] = self->fkT[self->elbow[1] - 1];
+            Pfk[P_W] = self->fkT[self->elbow[2] - 1];
+        }
+    }
 
     /* --- features (issue 15): null space, joint limits, command filter (args[31]: a tuple or None) */
     long ns_on = 0, jl_on = 0;
@@ -930,7 +1034,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
         operational_damping(Kp, zeta, Kop_new);
 
     /* --- tool pose and Jacobian (kinematics: Kinematics.update) */
-    const Arg *P = self->p;
+    const Arg *P = fk ? Pfk : self->p;
     double J[6 * NMAX], p[3], R[9], pre[16], tool[16];   /* world Jacobian of the tool point, [v; w] */
     if (!plain) {
         load2(&A[A_PRE], pre, 4, 4);
@@ -1043,7 +1147,7 @@ static PyObject *Kernel_cycle(Kernel *self, PyObject *const *args, Py_ssize_t na
         w[i] = s;
     }
     if (self->own_gravity)
-        own_gravity(self, g);
+        own_gravity(self, &P[P_DATA_J], fk ? self->fkR : self->jr, fk ? self->fkT : self->jt, g);
     else
         for (int i = 0; i < n; i++)
             g[i] = at1(&P[P_G], i);
@@ -1290,6 +1394,8 @@ static PyMethodDef Kernel_methods[] = {
     {"limit", (PyCFunction)(void (*)(void))Kernel_limit, METH_FASTCALL, "rate and torque limits of a raw torque"},
     {"reset", (PyCFunction)Kernel_reset, METH_NOARGS, "forget the last command"},
     {"set_gravity", (PyCFunction)Kernel_set_gravity, METH_VARARGS, "compute g(q) in the cycle (see own_gravity)"},
+    {"set_kinematics", (PyCFunction)Kernel_set_kinematics, METH_VARARGS,
+     "joint placements of a revolute-z chain: the cycle's own forward kinematics (see own_fk)"},
     {NULL, NULL, 0, NULL}};
 
 static PyGetSetDef Kernel_getset[] = {

@@ -1,10 +1,12 @@
 """The compiled servo cycle: :class:`CompiledCycle` drives the C extension ``_servo_kernel``.
 
-``CartesianStiffnessServo(kernel='auto')`` (the default) runs each ordinary cycle as one
-Pinocchio call (``computeJointJacobians`` or ``computeAllTerms``) and one C call that reads
-Pinocchio's results through live numpy views of the servo's ``pin.Data`` and does the rest of the
-cycle: the generalized gravity from data.J and data.oMi (what ``computeGeneralizedGravity`` gives,
-to rounding; one boost.python call less), tool pose and Jacobian, pose
+``CartesianStiffnessServo(kernel='auto')`` (the default) runs each ordinary cycle as one C call,
+after one Pinocchio call for the laws with M (``computeAllTerms``; its results read through live
+numpy views of the servo's ``pin.Data``). For the laws without M on a chain of revolute-z joints
+(both arms) the C call computes data.oMi and data.J itself (``own_fk``: what
+``computeJointJacobians`` gives, to rounding), otherwise ``computeJointJacobians`` comes first. The C
+call does the rest of the cycle: the generalized gravity from data.J and data.oMi (what
+``computeGeneralizedGravity`` gives, to rounding), tool pose and Jacobian, pose
 error (Pinocchio's log3), error clamp, elbow row, the law, gravity and friction compensation, rate
 and torque limits. The issue-15 features run in the same call: the command filter's cycle (target
 path with Pinocchio's exp3, stiffness path, law (8)'s damping of a changed stiffness), the
@@ -142,6 +144,12 @@ class CompiledCycle:
                             np.array([model.inertias[j].lever for j in range(1, n + 1)]),
                             np.array(model.gravity.linear), tuple(oMi[j].rotation for j in range(1, n + 1)),
                             tuple(oMi[j].translation for j in range(1, n + 1)))
+        # a chain of revolute-z joints (both arms): the cycles without M compute data.oMi and data.J in C
+        # (own_fk), no computeJointJacobians call
+        self._own_fk = all(model.joints[j].shortname() == 'JointModelRZ' for j in range(1, n + 1))
+        if self._own_fk:
+            self._k.set_kinematics(tuple(np.array(model.jointPlacements[j].rotation) for j in range(1, n + 1)),
+                                   tuple(np.array(model.jointPlacements[j].translation) for j in range(1, n + 1)))
         self._model = model
         self._n = n
         self._shape = (n,)
@@ -202,10 +210,14 @@ class CompiledCycle:
         if p_d is None:
             p_d, R_d = s.p_d, s.R_d
         model, data = self._model, self._data
+        fk = False                              # (True: the kernel's own kinematics, data.oMi and data.J untouched)
         if law.needs_inertia or law.needs_nle:
             pin.computeAllTerms(model, data, q, qdot)
         else:
-            pin.computeJointJacobians(model, data, q)
+            if self._own_fk:
+                fk = True
+            else:
+                pin.computeJointJacobians(model, data, q)
             if ns.active:
                 pin.crba(model, data, q)        # M for the null-space solves (upper triangle)
         features = ns.active or jl.active or pose_pending or stiffness_pending or (code == 8 and s._damping_stale)
@@ -240,7 +252,7 @@ class CompiledCycle:
                           lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, p_d, R_d,
                           s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
                           g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
-                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features)
+                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features, fk)
         if r.__class__ is int:
             return None
         clamped, sat, rate, jl_mask, flags = r
