@@ -98,8 +98,9 @@ GOAL_RATIO_P99 = 1.5
 GOAL_RATIO_CPU = 2.0
 
 
-def cpu_ns(pid: int) -> int:
-    """CPU time (ns) of every thread of a process so far (/proc/<pid>/task/*/schedstat), 0 if gone."""
+def _task_sum(pid: int, name: str, value) -> int:
+    """The sum of ``value(text)`` over /proc/<pid>/task/*/<name> (every thread of a process; a thread that
+    ended meanwhile counts 0), 0 if the process is gone."""
     total = 0
     try:
         tasks = os.listdir(f'/proc/{pid}/task')
@@ -107,31 +108,29 @@ def cpu_ns(pid: int) -> int:
         return 0
     for task in tasks:
         try:
-            with open(f'/proc/{pid}/task/{task}/schedstat') as fh:
-                total += int(fh.read().split()[0])
+            with open(f'/proc/{pid}/task/{task}/{name}') as fh:
+                total += value(fh.read())
         except (OSError, ValueError, IndexError):
             pass
     return total
+
+
+def cpu_ns(pid: int) -> int:
+    """CPU time (ns) of every thread of a process so far (/proc/<pid>/task/*/schedstat), 0 if gone."""
+    return _task_sum(pid, 'schedstat', lambda text: int(text.split()[0]))
+
+
+def _voluntary_switches(status: str) -> int:
+    for line in status.splitlines():
+        if line.startswith('voluntary_ctxt_switches:'):
+            return int(line.split()[1])
+    return 0
 
 
 def context_switches(pid: int) -> int:
     """Voluntary context switches (a thread blocked: one per wake-up) of every thread of a process so
     far (/proc/<pid>/task/*/status), 0 if gone."""
-    total = 0
-    try:
-        tasks = os.listdir(f'/proc/{pid}/task')
-    except OSError:
-        return 0
-    for task in tasks:
-        try:
-            with open(f'/proc/{pid}/task/{task}/status') as fh:
-                for line in fh:
-                    if line.startswith('voluntary_ctxt_switches:'):
-                        total += int(line.split()[1])
-                        break
-        except (OSError, ValueError, IndexError):
-            pass
-    return total
+    return _task_sum(pid, 'status', _voluntary_switches)
 
 
 def start_hogs(count: int) -> list:
