@@ -38,7 +38,6 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, UnreachableError
-from .laws import NULL_MODE_OMEGA2
 
 try:
     from . import _servo_kernel
@@ -99,6 +98,9 @@ class CompiledCycle:
     """One servo's compiled cycle (its Pinocchio data, buffers and the C kernel's limit state)."""
 
     def __init__(self, servo, friction_terms):
+        # here, not at module level: servo.laws imports scipy.linalg (~0.15 s), which this module's other
+        # users (torque_arm_sim's choose(), the IK's ik_loop) do not need; a Servo has it loaded already
+        from .laws import NULL_MODE_OMEGA2
         robot, kin = servo.robot, servo.kin
         model, data = robot.model, kin.data
         n = servo.n
