@@ -159,6 +159,7 @@ def test_demo_prints_a_table_and_the_paths_of_its_outputs(demo, run_cli):
     (['--reference-height', '500'], {}, '-50..50 mm'),
     (['--sweep', '4,x'], {}, '--sweep'),
     (['--period', '0'], {}, '--period'),
+    (['--no-offline'], {}, "'' with --no-offline"),          # the default sweep runs offline
     ([], {'ROS_DOMAIN_ID': 'abc'}, 'ROS_DOMAIN_ID'),
 ])
 def test_demo_bad_input_exits_2_before_starting_anything(run_cli, tmp_path, args, env, word):

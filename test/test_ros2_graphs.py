@@ -34,10 +34,11 @@ REL_SPREAD = 0.005
 
 #: the demo options of these tests: a 1 s circle (the default is 4 s; the lockstep graph is
 #: quasi-static, so the period sets the run time, not the findings: all six claims hold at 1 s too,
-#: and the comparison is between runs at the same period) and no GIFs (rendering them is the demo's
-#: own business, test_viz_demo.py); the sweep is off
+#: and the comparison is between runs at the same period), no GIFs and no PNG figures (drawing them is
+#: the demo's own business, test_viz_demo.py and test_graph_demo.py; these tests read report.json and
+#: the bags); the sweep is off
 PERIOD = 1.0
-DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations')
+DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations', '--no-figures')
 
 
 def run_demo(out, transport, *extra, timeout=800):
@@ -58,11 +59,12 @@ def run_demo(out, transport, *extra, timeout=800):
 
 #: the demos of this module (each on its own random domain): the all-dds
 #: reference, the all-rclpy run and the two mixed splits (the optimised trial only, without the
-#: visualisation nodes, which run on --transport's backend and draw nothing)
+#: visualisation nodes, which run on --transport's backend and draw nothing, and without the offline
+#: worker, whose sag table and paper's pattern do not go through the graph)
 DEMOS = {'dds': ('dds',), 'ros': ('ros',),
-         'planning_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+         'planning_on_ros': ('dds', '--trials', 'optimal', '--no-viz', '--no-offline',
                              *[a for node in PLANNING for a in ('--node-transport', f'{node}=ros')]),
-         'execution_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+         'execution_on_ros': ('dds', '--trials', 'optimal', '--no-viz', '--no-offline',
                               *[a for node in EXECUTION for a in ('--node-transport', f'{node}=ros')])}
 
 

@@ -39,6 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-viz', action='store_true',
                         help='no /tf from the simulator, no drawing_markers (no markers) and no animations')
     parser.add_argument('--no-animations', action='store_true', help='record TF and markers but render no GIFs')
+    parser.add_argument('--no-figures', action='store_true',
+                        help='write no PNG figures (report.json, the bags and the table only)')
+    parser.add_argument('--no-offline', action='store_true',
+                        help="no offline runs through the cores: no gravity-sag table, no paper's two-level "
+                             "pattern (nor the claim that compares with it), no sweep (needs --sweep '')")
     parser.add_argument('--animation-fps', type=float, default=20.0, metavar='F',
                         help='frames per second of sim time of the per-trial GIFs (default 20)')
     parser.add_argument('--domain-id', type=int, default=None,

@@ -256,6 +256,8 @@ class DemoOptions:
     viz: bool = True               # vsa_cube_sim publishes /tf, drawing_markers runs; both recorded
     animations: bool = True        # one GIF per trial (needs viz)
     animation_fps: float = 20.0
+    figures: bool = True           # the PNG figures (fig11_paths, fig12_mse, sweep_trial_I)
+    offline: bool = True           # the offline worker: gravity-sag table, the paper's pattern, the sweep
 
     @property
     def sim_duration(self) -> float:
@@ -273,6 +275,9 @@ def demo_options(args) -> DemoOptions:
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and 0 < fps <= 60):
         raise InputError('--animation-fps', fps, '0 < frames per second <= 60')
     heights = _parse_heights(args.sweep)
+    offline = not getattr(args, 'no_offline', False)
+    if heights and not offline:
+        raise InputError('--sweep', args.sweep, "'' with --no-offline (the sweep is one of the offline runs)")
     node_backends = _parse_node_transports(getattr(args, 'node_transport', None) or [])
     trials = _parse_trials(getattr(args, 'trials', None) or DEFAULT_TRIALS)
     backend = choose_backend(getattr(args, 'transport', None))
@@ -308,7 +313,7 @@ def demo_options(args) -> DemoOptions:
                        node_backends=tuple(sorted(node_backends.items())), trials=trials,
                        viz=not getattr(args, 'no_viz', False),
                        animations=not (getattr(args, 'no_viz', False) or getattr(args, 'no_animations', False)),
-                       animation_fps=float(fps))
+                       animation_fps=float(fps), figures=not getattr(args, 'no_figures', False), offline=offline)
 
 
 #: domain claims held by this process (an open, flock-ed file each): released when it exits
@@ -686,7 +691,7 @@ def write_report(opts: DemoOptions, results, sweep_rows, sag_rows, sweep_error, 
     pattern = paper_record(paper)
     if pattern is not None:
         trials.append(pattern)
-    figures = write_figures(trials, sweep, opts.out)
+    figures = write_figures(trials, sweep, opts.out) if opts.figures else []
     gifs = finish_animations(animations) if animations is not None else []
     claims = paper_claims(trials, sweep)
     wall = time.monotonic() - t_start
@@ -704,7 +709,7 @@ def write_report(opts: DemoOptions, results, sweep_rows, sag_rows, sweep_error, 
                                           'two-level pattern needs per-joint fixed stiffness, which the bridge does not '
                                           'offer', 'row': None if paper is None else
                                 {k: paper[0][k] for k in ('name', 'label') + REPORT_FIELDS}},
-              'claims': claims, 'figures': [str(f) for f in figures], 'animations': [str(g) for g in gifs]}
+              'offline': opts.offline, 'claims': claims, 'figures': [str(f) for f in figures], 'animations': [str(g) for g in gifs]}
     atomic_write_text(opts.out / 'report.json', json.dumps(report, indent=2, default=float))
     return report, claims, figures, wall
 
@@ -727,18 +732,22 @@ def run_demo(args, markers_node: Optional[Callable[..., Any]] = None) -> int:
           f'{"on" if opts.gravity_compensation else "off"}, ROS_DOMAIN_ID {opts.domain}, transport {opts.backend}'
           + ''.join(f', {n} on {b}' for n, b in opts.node_backends) + f', output {opts.out}', flush=True)
     progress = Progress(total=1 + 3 * len(opts.trials) + 1)
-    proc, queue = start_offline_worker(opts)  # always: the gravity sag table; the sweep when heights are given
+    # the gravity sag table and the paper's pattern (and the sweep when heights are given), unless --no-offline
+    proc, queue = start_offline_worker(opts) if opts.offline else (None, None)
     try:
         results = record_trials(opts, progress, markers_node)
     except KeyboardInterrupt:
-        proc.terminate()
+        if proc is not None:
+            proc.terminate()
         print('\ndemo: interrupted', file=sys.stderr)
         return 130
     except BaseException:
-        proc.terminate()
+        if proc is not None:
+            proc.terminate()
         raise
     animations = start_animations(opts, results) if opts.animations else None
-    sweep_rows, sag_rows, sweep_error, paper = collect_offline(proc, queue, len(opts.sweep_heights_mm), progress)
+    sweep_rows, sag_rows, sweep_error, paper = (collect_offline(proc, queue, len(opts.sweep_heights_mm), progress)
+                                                if proc is not None else ([], [], None, None))
     progress.update(1 + 3 * len(opts.trials), 'plots and animations' if animations else 'plots')
     report, claims, figures, wall = write_report(opts, results, sweep_rows, sag_rows, sweep_error, t_start, paper,
                                                  animations)
