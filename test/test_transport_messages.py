@@ -5,6 +5,10 @@ carries the official Jazzy common_interfaces definitions.
 """
 
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,3 +242,29 @@ def test_malformed_cdr_is_a_specific_error_never_a_default_message(bad):
         m.deserialize('sensor_msgs/msg/JointState', bad)
     with pytest.raises(InputError, match='CDR data'):
         m.deserialize(m.JointState, good[:-3])  # truncated: the last float64 is incomplete
+
+
+def test_mirrors_import_without_cyclonedds_bindings_and_share_the_dds_backends_idl():
+    """transport/idl.py: importing the mirrors (and a node's parameter services) loads cyclonedds' IDL
+    layer only, not its C bindings (libddsc); the dds backend, imported after them, loads the real
+    package, whose cyclonedds.idl is the one the mirrors derive from, and its topics carry them."""
+    code = '''
+import sys
+from vsa_cubebot_control.transport import messages, param_services, services
+assert 'cyclonedds' not in sys.modules, 'the cyclonedds package ran'
+loaded = sorted(k for k in sys.modules if k.startswith('cyclonedds.') and not k.startswith('cyclonedds.idl'))
+assert not loaded, loaded
+assert messages.serialize(messages.Bool(data=True)) == bytes([0, 1, 0, 0, 1])
+from vsa_cubebot_control.transport import dds_backend
+import cyclonedds, cyclonedds.idl, cyclonedds.topic
+assert cyclonedds.idl.IdlStruct is messages.IdlStruct and issubclass(messages.JointState, cyclonedds.idl.IdlStruct)
+assert cyclonedds.qos.Qos is dds_backend.Qos
+from cyclonedds.domain import DomainParticipant
+topic = cyclonedds.topic.Topic(DomainParticipant(0), 'idl_check', messages.JointState)
+assert topic.data_type is messages.JointState
+print('ok')
+'''
+    loopback = Path(__file__).resolve().parent.parent / 'config' / 'cyclonedds_loopback.xml'
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, 'CYCLONEDDS_URI': f'file://{loopback}'})
+    assert r.returncode == 0 and r.stdout.strip() == 'ok', r.stderr[-3000:]

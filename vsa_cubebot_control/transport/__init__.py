@@ -1,6 +1,7 @@
 """transport: ROS 2 message mirrors, the Transport interface and its rclpy / Cyclone DDS backends.
 
 - :mod:`.messages`: common_interfaces mirrors (cyclonedds IdlStruct), CDR, .msg texts, RIHS01.
+- :mod:`.idl`: cyclonedds' IDL layer (IdlStruct, field types) without loading its C bindings.
 - :mod:`.interface`: :class:`Transport`, :class:`QoS` and presets (PLAN, STREAM, COMMAND, ...).
 - :mod:`.runner`: :func:`run_node`, the ``main()`` of every node (see its docstring and the
   example node in :mod:`.interface`).

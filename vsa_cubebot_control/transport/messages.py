@@ -31,6 +31,8 @@ ParticipantEntitiesInfo) used by the dds backend for ``ros_discovery_info`` and 
 ``rcl_interfaces`` parameter messages used by its parameter services.
 
 NOTE: no ``from __future__ import annotations`` here: cyclonedds needs the real annotations.
+The classes come from :mod:`.idl`: cyclonedds' IDL layer without its C bindings, so that importing
+this module does not load libddsc (which a node on the rclpy backend does not use).
 """
 
 import hashlib
@@ -40,10 +42,9 @@ import struct
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Sequence, Tuple, Type, TypeVar, Union
 
-from cyclonedds.idl import IdlStruct
-from cyclonedds.idl import types as t
-
 from ..errors import InputError
+from .idl import IdlStruct
+from .idl import types as t
 
 M = TypeVar('M')
 

@@ -17,8 +17,7 @@ the real ros2cli in test/test_ros2_cli.py).
 
 from typing import Any, Callable, Dict, List, Tuple
 
-from cyclonedds.idl import types as t
-
+from .idl import types as t
 from .messages import (FloatingPointRange, IntegerRange, ListParametersResult, Parameter, ParameterDescriptor,
                        ParameterValue, composite_type_hash)
 from .messages import SetParametersResult as SetParametersResultMsg

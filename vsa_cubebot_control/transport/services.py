@@ -22,11 +22,10 @@ import types
 from dataclasses import dataclass, field
 from typing import Any, Dict, Tuple
 
-from cyclonedds.idl import IdlStruct
-from cyclonedds.idl import types as t
-
 from ..errors import InputError
 from . import messages as msgs
+from .idl import IdlStruct
+from .idl import types as t
 
 _EMPTY = 'structure_needs_at_least_one_member'
 
