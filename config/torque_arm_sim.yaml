@@ -12,6 +12,7 @@ torque_arm_sim:
     base_frame: base_link
     physics_rate_hz: 1000.0         # >= 1000
     publish_rate_hz: 1000.0         # joint states (<= physics rate)
+    tick_rate_hz: 1000.0            # timer (<= physics rate): physics steps in bunches below it
     max_catch_up_steps: 20
     command_timeout: 0.1            # s: then zero torque + diagnostic
     brake_until_first_command: true

@@ -653,6 +653,49 @@ def test_sim_timer_jitter_does_not_skip_ticks(monkeypatch):
         tr.shutdown()
 
 
+def test_sim_slower_timer_steps_the_same_physics_in_bunches(monkeypatch):
+    """tick_rate_hz 250 (publish_rate_hz 250): each 4 ms tick takes 4 steps of 1 ms with the held command,
+    so the states it publishes are those the default 1 kHz timer publishes at the same steps, bit for bit;
+    a command that arrives mid-period acts from the next tick on. A tick rate the catch-up limit cannot
+    keep up with is refused with the reason."""
+    from vsa_cubebot_control.errors import InputError
+    from vsa_cubebot_control.nodes import torque_arm_sim as mod
+    clock = [100.0]
+    monkeypatch.setattr(mod.time, 'monotonic', lambda: clock[0])
+    runs = {}
+    for tick_hz in (1000.0, 250.0):
+        tr = create_transport(f'sim_tick_{tick_hz:.0f}', backend='dds', domain_id=DOMAIN,
+                              parameter_overrides=[f'tick_rate_hz:={tick_hz}', 'publish_rate_hz:=250.0'])
+        try:
+            node = mod.TorqueArmSimNode(tr)
+            published = []
+            monkeypatch.setattr(node, '_publish_state', lambda tau, node=node, published=published: published.append(
+                (node.steps, node.sim.q.copy(), node.sim.qdot.copy())))
+            period = 1.0 / tick_hz
+            clock[0] = 100.0
+            for k in range(int(round(0.04 * tick_hz))):            # 40 ms of ticks
+                if k * period >= 0.012 and not node._have_command:  # a command from 12 ms on
+                    node._on_command(Float64MultiArray(data=[30.0, -20.0, 10.0, 5.0, -2.0, 1.0, 0.5]))
+                clock[0] = 100.0 + k * period + 1e-5
+                node._on_timer()
+            runs[tick_hz] = published
+            assert node.overruns == 0 and node.steps == 40, (tick_hz, node.overruns, node.steps)
+        finally:
+            tr.shutdown()
+    fast, slow = runs[1000.0], runs[250.0]
+    assert [s for s, _q, _v in fast] == [s for s, _q, _v in slow] == list(range(4, 41, 4))
+    for (step, q1, v1), (_, q2, v2) in zip(fast, slow):
+        assert np.array_equal(q1, q2) and np.array_equal(v1, v2), step
+    assert not np.array_equal(fast[0][1], fast[-1][1])             # the command moved the arm
+    tr = create_transport('sim_tick_bad', backend='dds', domain_id=DOMAIN,
+                          parameter_overrides=['tick_rate_hz:=40.0'])   # 25 steps a tick > max_catch_up_steps 20
+    try:
+        with pytest.raises(InputError, match='tick_rate_hz.*max_catch_up_steps'):
+            mod.TorqueArmSimNode(tr)
+    finally:
+        tr.shutdown()
+
+
 def test_sim_diagnostics_latency_covers_the_recent_window_at_a_bounded_cost():
     """The 2 Hz diagnostics' percentiles come from the last DIAGNOSTICS_WINDOW commands, so their
     cost does not grow with the run (over all samples: 0.4 ms after 20 s, 5 ms after 200 s at

@@ -13,11 +13,14 @@ position rad, velocity rad/s, effort = the applied torque command in Nm; header.
 time of publication), ``/ft_sensor/wrench`` (WrenchStamped, the force/torque the pedestal
 exerts on the tool, N and Nm in ``base_link`` axes, only while clamped) and ``/diagnostics``.
 
-Timing: a timer at ``physics_rate_hz`` (>= 1000 Hz) advances the physics by as many steps of
-1/physics_rate_hz as wall time requires (at most ``max_catch_up_steps`` per tick; beyond that
-the simulation falls behind wall time and counts an overrun), then publishes one joint state (the
-newest) if ``publish_rate_hz`` made one due during those steps. The latest command is applied
-with zero-order hold.
+Timing: a timer at ``tick_rate_hz`` (default: ``physics_rate_hz``, >= 1000 Hz) advances the
+physics by as many steps of 1/physics_rate_hz as wall time requires (at most ``max_catch_up_steps``
+per tick; beyond that the simulation falls behind wall time and counts an overrun), then publishes
+one joint state (the newest) if ``publish_rate_hz`` made one due during those steps. The latest
+command is applied with zero-order hold. A ``tick_rate_hz`` below the physics rate (e.g. equal to
+a lower ``publish_rate_hz``) integrates the same steps with the same dt, in bunches: a command then
+waits up to one tick period, not one step, for the first step it acts on, and the process spends
+far less CPU on its timer (tests that check the loop's wiring use it; a 1 kHz loop keeps the default).
 
 Command safety: before the first command the joints are braked (held still, as a real drive's
 brakes would; ``brake_until_first_command``). A command older than ``command_timeout`` makes
@@ -32,7 +35,7 @@ that stamp. A **missed cycle** = a published joint state for which no command co
 hops missed the 1-ms deadline. Separately counted: **stale steps** = publications at which the
 command answering the previous state had not arrived yet (the physics ran on an older command);
 these also include the sim's own timer jitter (a late tick is followed by an early one on the
-1 ms grid, leaving the servo no time), counted as **late ticks** (> 1.5 steps after the last).
+1 ms grid, leaving the servo no time), counted as **late ticks** (> 1.5 tick periods after the last).
 Summaries go to /diagnostics; ``latency_file`` (if set) receives the counters and all latency
 samples (ns) as an ``.npz`` archive at shutdown.
 """
@@ -90,6 +93,9 @@ PARAMETERS = ParameterTable(NODE_NAME, (
           range=(1000.0, 20000.0), read_only=True),
     Param('publish_rate_hz', None, 'joint-state rate, at most physics_rate_hz', 'Hz', range=(0.0, 20000.0),
           type='double', exclusive_min=True, read_only=True, default_from='physics_rate_hz'),
+    Param('tick_rate_hz', None, 'timer rate: each tick steps the physics as far as wall time requires; below '
+          'physics_rate_hz a command waits up to one tick period for its first step', 'Hz', range=(0.0, 20000.0),
+          type='double', exclusive_min=True, read_only=True, default_from='physics_rate_hz'),
     Param('max_catch_up_steps', 20, 'most physics steps per timer tick', range=(1, 1_000_000), read_only=True),
     Param('command_timeout', 0.1, 'no command for this long -> zero torque + diagnostic', 's', range=(0.0, math.inf),
           exclusive_min=True),
@@ -134,7 +140,8 @@ class TorqueArmSimNode:
         plant = setup.friction
         own_friction = isinstance(plant, FrictionModel)
         rate = head['physics_rate_hz']
-        defaults = {'joints': list(robot.joint_names), 'publish_rate_hz': rate, 'torque_offset': [0.0] * n}
+        defaults = {'joints': list(robot.joint_names), 'publish_rate_hz': rate, 'tick_rate_hz': rate,
+                    'torque_offset': [0.0] * n}
         if own_friction:
             defaults.update(friction_viscous=[float(v) for v in plant.viscous],
                             friction_coulomb=[float(v) for v in plant.coulomb],
@@ -152,6 +159,12 @@ class TorqueArmSimNode:
         if not pub_rate <= rate:
             raise InputError('publish_rate_hz', pub_rate, f'(0, {rate}] Hz (at most physics_rate_hz)')
         self.max_catch_up = p['max_catch_up_steps']
+        tick_rate = p['tick_rate_hz']
+        if not tick_rate <= rate:
+            raise InputError('tick_rate_hz', tick_rate, f'(0, {rate}] Hz (at most physics_rate_hz)')
+        if rate / tick_rate > self.max_catch_up + 1e-9:
+            raise InputError('tick_rate_hz', tick_rate, f'>= physics_rate_hz / max_catch_up_steps = '
+                             f'{rate / self.max_catch_up:g} Hz (else every tick falls behind wall time)')
         self.command_timeout = p['command_timeout']
         self.brake_until_first_command = p['brake_until_first_command']
         config = p['initial_configuration']
@@ -179,6 +192,7 @@ class TorqueArmSimNode:
         transport.add_on_set_parameters_callback(self._on_set_parameters)
 
         self.dt = self.sim.dt
+        self.tick = 1.0 / tick_rate          # s, the timer's period (>= dt)
         self.publish_every = max(1, int(round(rate / pub_rate)))
         self._deadline_ns = int(round(self.publish_every * self.dt * 1e9))
         self.tau = np.zeros(n)
@@ -197,7 +211,7 @@ class TorqueArmSimNode:
         self.checked = 0
         self.stale_steps = 0       # publications while the previous state was still unanswered
         self.stale_checked = 0
-        self.late_ticks = 0        # stepping ticks more than 1.5 steps after the previous one
+        self.late_ticks = 0        # stepping ticks more than 1.5 tick periods after the previous one
         self.ticks = 0
         self._pending: collections.deque = collections.deque()   # counted stamps not yet answered
         self._last_tick_mono: Optional[float] = None
@@ -214,7 +228,7 @@ class TorqueArmSimNode:
         self.ft_pub = transport.create_publisher(WrenchStamped, FT_WRENCH, QoS.STREAM)
         self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.COMMAND)
-        transport.create_timer(self.dt, self._on_timer)
+        transport.create_timer(self.tick, self._on_timer)
         self._diagnostics_due = False
         transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)
         # numpy's first percentile call imports and sets up ~6 ms worth of code: do it now, not in the
@@ -291,10 +305,10 @@ class TorqueArmSimNode:
     def _on_timer(self) -> None:
         now = time.monotonic()
         if self._start_mono is None:
-            self._start_mono = now - self.dt                # the first tick takes the first step
+            self._start_mono = now - self.tick              # the first tick takes the first tick's step(s)
         due = int((now - self._start_mono) / self.dt + 1e-6) - self.steps    # 1e-6: float round-off
         if due <= 0:
-            if self._last_tick_mono is None or now - self._last_tick_mono < 0.5 * self.dt:
+            if self._last_tick_mono is None or now - self._last_tick_mono < 0.5 * self.tick:
                 return
             # the timer woke earlier in its period than at the anchor (the first tick's wake-up
             # latency was larger): re-anchor on this tick instead of skipping it, which used to
@@ -303,7 +317,7 @@ class TorqueArmSimNode:
             due = 1
         if self._counting() and self._last_tick_mono is not None:
             self.ticks += 1
-            self.late_ticks += now - self._last_tick_mono > 1.5 * self.dt     # the next one comes early
+            self.late_ticks += now - self._last_tick_mono > 1.5 * self.tick   # the next one comes early
         self._last_tick_mono = now
         if due > self.max_catch_up:
             self.overruns += 1
