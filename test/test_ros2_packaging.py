@@ -199,14 +199,14 @@ class _Probe:
         return self.t.spin_until(predicate, timeout)
 
 
-def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check):
-    """``ros2 launch`` ``launch_file`` of the overlay; an rclpy probe records ``topics`` (topic ->
-    (type, QoS)) until ``enough(msgs)`` (180 s at most), the launch must still run and list every
-    one of ``nodes``, then ``check(msgs)``. The launch stops cleanly, with no traceback; returns
-    its output."""
+def _launch_and_observe(ros2_overlay, launch_file, topics, enough, nodes, check, launch_args=()):
+    """``ros2 launch`` ``launch_file`` of the overlay (with ``launch_args``, ``name:=value``); an rclpy
+    probe records ``topics`` (topic -> (type, QoS)) until ``enough(msgs)`` (180 s at most), the launch
+    must still run and list every one of ``nodes``, then ``check(msgs)``. The launch stops cleanly,
+    with no traceback; returns its output."""
     domain = fresh_domain()
     env = overlay_env(ros2_overlay, domain)
-    launch = start(env, 'launch', PKG, launch_file)
+    launch = start(env, 'launch', PKG, launch_file, *launch_args)
     probe = _Probe(domain)
     try:
         for topic, (kind, qos) in topics.items():
@@ -248,6 +248,22 @@ def launch_circle_drawing(ros2_overlay):
         and msgs['/joint_states'], CIRCLE_NODES, check)
 
 
+#: the sim of the servo launch: the installed parameter file with the joint states and the timer at 250 Hz
+#: (physics still at 1 kHz, doc/servo_nodes.md): the test checks the launch's wiring, and a 1 kHz loop
+#: beside the other starts of this module cost ~1 core for as long as it runs
+SIM_RATES = {'publish_rate_hz': 250.0, 'tick_rate_hz': 250.0}
+
+
+def sim_params_250hz(ros2_overlay) -> Path:
+    """The overlay's installed config/torque_arm_sim.yaml with SIM_RATES, as a file beside the overlay."""
+    import yaml
+    params = yaml.safe_load((share(ros2_overlay) / 'config' / 'torque_arm_sim.yaml').read_text())
+    params['torque_arm_sim']['ros__parameters'].update(SIM_RATES)
+    path = Path(ros2_overlay['VSA_OVERLAY_WORKSPACE']) / 'torque_arm_sim_250hz.yaml'
+    path.write_text(yaml.safe_dump(params))
+    return path
+
+
 def launch_servo(ros2_overlay):
     from vsa_cubebot_control.transport import QoS
     from vsa_cubebot_control.transport.messages import Float64MultiArray, PoseStamped
@@ -262,7 +278,8 @@ def launch_servo(ros2_overlay):
          '/cartesian_stiffness_servo/current_pose': (PoseStamped, QoS.STREAM)},
         lambda msgs: len(msgs['/effort_controller/commands']) > 200
         and len(msgs['/cartesian_stiffness_servo/current_pose']) > 20,
-        ('cartesian_stiffness_servo', 'torque_arm_sim'), check)
+        ('cartesian_stiffness_servo', 'torque_arm_sim'), check,
+        launch_args=(f'sim_params:={sim_params_250hz(ros2_overlay)}',))
 
 
 @pytest.fixture(scope='module')
