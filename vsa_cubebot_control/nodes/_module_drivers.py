@@ -48,7 +48,7 @@ class SimModules(ModuleDriver):
         transport.create_subscription(JointState, MODULE_MEASUREMENTS, bridge._on_measurement, QoS.STREAM)
         if use_sim_time:
             # Sim time stands still until the simulator has our first reference: repeat it on
-            # every (idle) /clock until measurements arrive (messages before the simulator's
+            # every (idle) /clock at time 0 until measurements arrive (messages before the simulator's
             # subscription matched are lost: command QoS is volatile).
             transport.create_subscription(Clock, CLOCK, bridge._on_clock, QoS.CLOCK_SUB)
 

@@ -204,8 +204,11 @@ class ModuleBridge:
         except VsaCubebotError:
             return default
 
-    def _on_clock(self, _msg) -> None:
-        if self.eq is not None and not np.any(np.isfinite(self.last_seen)) and self.lifecycle.state == ACTIVE:
+    def _on_clock(self, msg) -> None:
+        # the simulator's clock stands at 0 until it has our first reference (then it steps): repeat that
+        # reference on each idle /clock until then; once the clock moved, the timer's references follow it
+        if (self.eq is not None and msg.clock.sec == 0 and msg.clock.nanosec == 0
+                and not np.any(np.isfinite(self.last_seen)) and self.lifecycle.state == ACTIVE):
             self._send()
 
     def _check_fixed(self, value: float) -> None:

@@ -23,7 +23,12 @@ gravity, module servos). This node only wires it:
 Stepping (``step_mode``): ``realtime`` steps at ``rate_hz`` x ``real_time_factor`` per wall second;
 ``lockstep`` steps once per command received (so a bridge on ``use_sim_time`` and this node advance
 together, as fast as both can), and by itself after ``lockstep_timeout_s`` of wall time without a
-command (a dead bridge does not freeze the world).
+command (a dead bridge does not freeze the world). With ``publish_clock`` (a sim-time graph, whose
+bridge stamps each command with this clock) a command stamped before the current sim time was
+computed for an earlier step (the bridge repeats its first reference until the clock moves): it
+sets the references but takes no step, so each step answers the command of its own time however
+the messages interleave (without this, the start-up repeats took 1-3 extra steps, varying from run
+to run under load, and shifted the whole trial: MSE 6.33 vs 6.25 mm^2).
 
 Faults: ``unresponsive_modules`` (1-based ids) stop answering after ``unresponsive_after_s`` of sim
 time: they ignore new references (the core keeps their last one) and vanish from the measurements.
@@ -71,7 +76,7 @@ PARAMETERS = ParameterTable(NODE_NAME, (
     Param('vsa_config', '', "the modules' springs and limits ('' = installed config/vsa_cube.yaml)", read_only=True),
 ) + tuple(replace(p, read_only=True) for p in WORLD_PARAMETERS) + (
     Param('step_mode', 'realtime', 'realtime (rate_hz x real_time_factor per wall second) or lockstep (one step '
-          'per command)', read_only=True),
+          'per command; with publish_clock, per command stamped at the current sim time or later)', read_only=True),
     Param('real_time_factor', 1.0, 'realtime: sim seconds per wall second', range=(0.0, 1e6), exclusive_min=True,
           read_only=True),
     Param('publish_clock', False, 'publish /clock (sim time from 0; the others then use use_sim_time)',
@@ -214,8 +219,16 @@ class VsaCubeSim:
             self.diag.reject('command', str(exc))
             return
         self.eq, self.preset = eq, preset
-        if self.mode == 'lockstep':
-            self._step()
+        if self.mode == 'lockstep' and not (self.clock_pub is not None and self._stamp_ns(msg) < self._sim_ns()):
+            self._step()          # (with /clock: not for a command stamped before now, see the module docstring)
+
+    @staticmethod
+    def _stamp_ns(msg: JointTrajectory) -> int:
+        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+    def _sim_ns(self) -> int:
+        """The sim time (ns) as :meth:`_publish` stamps it."""
+        return int(round(self.sim.time * 1e9))
 
     # ---- stepping
     def _watchdog(self) -> None:
