@@ -175,9 +175,10 @@ def test_mixed_drawing_graph_draws_like_the_dds_graph(demos, split):
 #: it at 1 kHz on both backends): here the sim publishes its states at 250 Hz (physics still at 1 kHz:
 #: its timer ticks at 250 Hz too and takes 4 physics steps a tick, tick_rate_hz, which costs a fraction
 #: of the CPU of a 1 kHz timer), so the loop closes at 250 Hz; so that a stall of the machine does not
-#: open it, the sim waits 0.5 s (not 0.1 s) before it applies zero torque and the servo 0.5 s (not
-#: 0.05 s) before it holds.
-LOOP_PARAMS = {SIM: ['command_timeout:=0.5', 'publish_rate_hz:=250.0', 'tick_rate_hz:=250.0'],
+#: open it, the sim waits 2 s (not 0.1 s) before it applies zero torque and the servo 0.5 s (not
+#: 0.05 s) before it holds. (With 0.5 s the all-rclpy split failed once at load 12: joint2 ended at
+#: -3.37 rad, beyond its URDF limit, and the servo stayed in fallback, as after a fall under zero torque.)
+LOOP_PARAMS = {SIM: ['command_timeout:=2.0', 'publish_rate_hz:=250.0', 'tick_rate_hz:=250.0'],
                SERVO: ['stale_timeout:=0.5']}
 
 
