@@ -29,6 +29,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from process_cpu import cpu_ns  # (bench/, this script's folder)
+
 REPO = Path(__file__).resolve().parent.parent
 READY_MARK = 'started on the'          # vsa_cubebot_control.launcher.READY_MARK (what run_node logs)
 #: packages the import breakdown names (the rest is summed as "other")
@@ -48,22 +50,6 @@ def setup_py_nodes(repo: Path) -> list:
         if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES' for t in node.targets):
             return list(ast.literal_eval(node.value))
     raise SystemExit(f'{repo}/setup.py has no NODES tuple')
-
-
-def cpu_s(pid: int) -> float:
-    """CPU time (s) of every thread of a live process so far (/proc/<pid>/task/*/schedstat)."""
-    total = 0
-    try:
-        tasks = os.listdir(f'/proc/{pid}/task')
-    except OSError:
-        return float('nan')
-    for task in tasks:
-        try:
-            with open(f'/proc/{pid}/task/{task}/schedstat') as fh:
-                total += int(fh.read().split()[0])
-        except (OSError, ValueError, IndexError):
-            pass
-    return total * 1e-9
 
 
 def package_of(module: str) -> str:
@@ -104,7 +90,7 @@ def start_once(repo: Path, node: str, transport: str, importtime: bool, timeout:
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     got = ready.wait(timeout)
-    wall, cpu = time.monotonic() - t0, cpu_s(proc.pid)
+    wall, cpu = time.monotonic() - t0, cpu_ns(proc.pid) * 1e-9
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     try:

@@ -69,6 +69,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from vsa_cubebot_control.transport import runner  # noqa: E402
 from vsa_cubebot_control.plotting import pyplot, save_figure  # noqa: E402
+from process_cpu import cpu_ns  # noqa: E402  (bench/, this script's folder)
 GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
 
@@ -94,20 +95,6 @@ GOAL_RATIO_P99 = 1.5
 GOAL_RATIO_CPU = 2.0
 
 
-def cpu_ns(pid: int) -> int:
-    """CPU time (ns) of every thread of a process so far (/proc/<pid>/task/*/schedstat), 0 if gone."""
-    total = 0
-    try:
-        tasks = os.listdir(f'/proc/{pid}/task')
-    except OSError:
-        return 0
-    for task in tasks:
-        try:
-            with open(f'/proc/{pid}/task/{task}/schedstat') as fh:
-                total += int(fh.read().split()[0])
-        except (OSError, ValueError, IndexError):
-            pass
-    return total
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
 RT_ENV = {runner.RT_ENV_VAR: '20', runner.DMA_LATENCY_ENV_VAR: '0', runner.LOCK_MEMORY_ENV_VAR: '1'}
