@@ -13,7 +13,6 @@ from typing import Optional, Sequence, Tuple
 import numpy as np
 
 from ..errors import InputError
-from ..rotations import quaternion_xyzw
 from ..transport.messages import (Header, JointState, JointTrajectory, JointTrajectoryPoint, Path, Point, Pose,
                                   PoseStamped, Quaternion, Time)
 from ._stamps import duration, seconds
@@ -82,6 +81,9 @@ def joint_state_msg(names: Sequence[str], position: Sequence[float], velocity: S
 def path_msg(t: np.ndarray, positions: np.ndarray, rotations: np.ndarray, stamp: Time, frame_id: str = FRAME_ID):
     """nav_msgs/Path: pose k at ``positions[k]`` (m) with orientation ``rotations[k]`` (3x3);
     ``poses[k].header.stamp`` = time from the start of the period (s, as the topic contract says)."""
+    # here: rotations imports Pinocchio (~0.1 s CPU), which the nodes that only parse or build
+    # trajectories here (preset_lookup, stiffness_optimizer, module_bridge) need not load at start-up
+    from ..rotations import quaternion_xyzw
     poses = []
     for tk, p, R in zip(t, positions, rotations):
         x, y, z, w = quaternion_xyzw(R)
