@@ -74,14 +74,18 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
 #: The lockstep was lost: in that trial's bag the bridge's command stamps skip sim-time steps (12 gaps,
 #: up to 45 ms, vs 5 ms on dds), i.e. the sim stepped without a command of its own after its 0.5 s
 #: lockstep_timeout_s. The demo's sim now waits 2 s (graph_demo.LOCKSTEP_TIMEOUT_S) and counts such
-#: steps (timeout_steps in its diagnostics, and a warning)
-DEMOS_AT_ONCE = 2
+#: steps (timeout_steps in its diagnostics, and a warning). Two at a time still lost it once under
+#: load in another way (the bridge's start-up repeats took 1-3 extra steps: trial I 6.33 vs 6.25 mm^2);
+#: the sim now steps only on a command of its own time (vsa_cube_sim, lockstep with /clock). Since, all
+#: four at once, load 5-8: the same numbers to 1e-5 mm^2 in every trial of every demo in 2 of 2 runs,
+#: and 31 / 24 s for the demos' fixture instead of 35-49 s two at a time (load 5-12).
+DEMOS_AT_ONCE = 4
 
 
 @pytest.fixture(scope='module')
 def demos(tmp_path_factory):
     """{name: report or the exception of that run} of every demo in DEMOS, DEMOS_AT_ONCE at a time
-    (the two full ones first, then the one-trial mixed splits)."""
+    (the two full ones first, then the one-trial mixed splits, when fewer than four run at once)."""
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(DEMOS_AT_ONCE) as pool:
         futures = {name: pool.submit(run_demo, tmp_path_factory.mktemp(f'demo_{name}') / 'out', *args)
