@@ -77,8 +77,8 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
 #: steps (timeout_steps in its diagnostics, and a warning). Two at a time still lost it once under
 #: load in another way (the bridge's start-up repeats took 1-3 extra steps: trial I 6.33 vs 6.25 mm^2);
 #: the sim now steps only on a command of its own time (vsa_cube_sim, lockstep with /clock). Since, all
-#: four at once, load 5-8: the same numbers to 1e-5 mm^2 in every trial of every demo in 2 of 2 runs,
-#: and 31 / 24 s for the demos' fixture instead of 35-49 s two at a time (load 5-12).
+#: four at once, load 3-8: the same numbers to 1e-5 mm^2 in every trial of every demo in 3 of 3 runs,
+#: and 31 / 24 / 27 s for the demos' fixture instead of 35-49 s two at a time (load 5-12).
 DEMOS_AT_ONCE = 4
 
 
