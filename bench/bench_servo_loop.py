@@ -73,6 +73,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from vsa_cubebot_control.transport import runner  # noqa: E402
 from vsa_cubebot_control.plotting import pyplot, save_figure  # noqa: E402
+from process_cpu import context_switches, cpu_ns  # noqa: E402  (bench/, this script's folder)
 GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
 
@@ -96,41 +97,6 @@ BOOTSTRAP_LEVEL = 0.9
 GOAL_RATIO_MISSED = 1.5
 GOAL_RATIO_P99 = 1.5
 GOAL_RATIO_CPU = 2.0
-
-
-def _task_sum(pid: int, name: str, value) -> int:
-    """The sum of ``value(text)`` over /proc/<pid>/task/*/<name> (every thread of a process; a thread that
-    ended meanwhile counts 0), 0 if the process is gone."""
-    total = 0
-    try:
-        tasks = os.listdir(f'/proc/{pid}/task')
-    except OSError:
-        return 0
-    for task in tasks:
-        try:
-            with open(f'/proc/{pid}/task/{task}/{name}') as fh:
-                total += value(fh.read())
-        except (OSError, ValueError, IndexError):
-            pass
-    return total
-
-
-def cpu_ns(pid: int) -> int:
-    """CPU time (ns) of every thread of a process so far (/proc/<pid>/task/*/schedstat), 0 if gone."""
-    return _task_sum(pid, 'schedstat', lambda text: int(text.split()[0]))
-
-
-def _voluntary_switches(status: str) -> int:
-    for line in status.splitlines():
-        if line.startswith('voluntary_ctxt_switches:'):
-            return int(line.split()[1])
-    return 0
-
-
-def context_switches(pid: int) -> int:
-    """Voluntary context switches (a thread blocked: one per wake-up) of every thread of a process so
-    far (/proc/<pid>/task/*/status), 0 if gone."""
-    return _task_sum(pid, 'status', _voluntary_switches)
 
 
 def start_hogs(count: int) -> list:

@@ -34,10 +34,11 @@ REL_SPREAD = 0.005
 
 #: the demo options of these tests: a 1 s circle (the default is 4 s; the lockstep graph is
 #: quasi-static, so the period sets the run time, not the findings: all six claims hold at 1 s too,
-#: and the comparison is between runs at the same period) and no GIFs (rendering them is the demo's
-#: own business, test_viz_demo.py); the sweep is off
+#: and the comparison is between runs at the same period), no GIFs and no PNG figures (drawing them is
+#: the demo's own business, test_viz_demo.py and test_graph_demo.py; these tests read report.json and
+#: the bags); the sweep is off
 PERIOD = 1.0
-DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations')
+DEMO_OPTIONS = ('--period', str(PERIOD), '--sweep', '', '--no-animations', '--no-figures')
 
 
 def run_demo(out, transport, *extra, timeout=800):
@@ -58,11 +59,12 @@ def run_demo(out, transport, *extra, timeout=800):
 
 #: the demos of this module (each on its own random domain): the all-dds
 #: reference, the all-rclpy run and the two mixed splits (the optimised trial only, without the
-#: visualisation nodes, which run on --transport's backend and draw nothing)
+#: visualisation nodes, which run on --transport's backend and draw nothing, and without the offline
+#: worker, whose sag table and paper's pattern do not go through the graph)
 DEMOS = {'dds': ('dds',), 'ros': ('ros',),
-         'planning_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+         'planning_on_ros': ('dds', '--trials', 'optimal', '--no-viz', '--no-offline',
                              *[a for node in PLANNING for a in ('--node-transport', f'{node}=ros')]),
-         'execution_on_ros': ('dds', '--trials', 'optimal', '--no-viz',
+         'execution_on_ros': ('dds', '--trials', 'optimal', '--no-viz', '--no-offline',
                               *[a for node in EXECUTION for a in ('--node-transport', f'{node}=ros')])}
 
 
@@ -72,14 +74,18 @@ DEMOS = {'dds': ('dds',), 'ros': ('ros',),
 #: The lockstep was lost: in that trial's bag the bridge's command stamps skip sim-time steps (12 gaps,
 #: up to 45 ms, vs 5 ms on dds), i.e. the sim stepped without a command of its own after its 0.5 s
 #: lockstep_timeout_s. The demo's sim now waits 2 s (graph_demo.LOCKSTEP_TIMEOUT_S) and counts such
-#: steps (timeout_steps in its diagnostics, and a warning)
-DEMOS_AT_ONCE = 2
+#: steps (timeout_steps in its diagnostics, and a warning). Two at a time still lost it once under
+#: load in another way (the bridge's start-up repeats took 1-3 extra steps: trial I 6.33 vs 6.25 mm^2);
+#: the sim now steps only on a command of its own time (vsa_cube_sim, lockstep with /clock). Since, all
+#: four at once, load 3-8: the same numbers to 1e-5 mm^2 in every trial of every demo in 3 of 3 runs,
+#: and 31 / 24 / 27 s for the demos' fixture instead of 35-49 s two at a time (load 5-12).
+DEMOS_AT_ONCE = 4
 
 
 @pytest.fixture(scope='module')
 def demos(tmp_path_factory):
     """{name: report or the exception of that run} of every demo in DEMOS, DEMOS_AT_ONCE at a time
-    (the two full ones first, then the one-trial mixed splits)."""
+    (the two full ones first, then the one-trial mixed splits, when fewer than four run at once)."""
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(DEMOS_AT_ONCE) as pool:
         futures = {name: pool.submit(run_demo, tmp_path_factory.mktemp(f'demo_{name}') / 'out', *args)
@@ -170,10 +176,14 @@ def test_mixed_drawing_graph_draws_like_the_dds_graph(demos, split):
 
 # ---------------------------------------------------------------- servo + torque_arm_sim
 #: The 1 ms loop is not real time in Python on a loaded 2-core CI machine (bench_servo_loop.py measures
-#: it at 1 kHz on both backends): here the sim publishes its states at 250 Hz (physics still at 1 kHz),
-#: so the loop closes at 250 Hz; so that a stall of the machine does not open it, the sim waits 0.5 s
-#: (not 0.1 s) before it applies zero torque and the servo 0.5 s (not 0.05 s) before it holds.
-LOOP_PARAMS = {SIM: ['command_timeout:=0.5', 'publish_rate_hz:=250.0'], SERVO: ['stale_timeout:=0.5']}
+#: it at 1 kHz on both backends): here the sim publishes its states at 250 Hz (physics still at 1 kHz:
+#: its timer ticks at 250 Hz too and takes 4 physics steps a tick, tick_rate_hz, which costs a fraction
+#: of the CPU of a 1 kHz timer), so the loop closes at 250 Hz; so that a stall of the machine does not
+#: open it, the sim waits 2 s (not 0.1 s) before it applies zero torque and the servo 0.5 s (not
+#: 0.05 s) before it holds. (With 0.5 s the all-rclpy split failed once at load 12: joint2 ended at
+#: -3.37 rad, beyond its URDF limit, and the servo stayed in fallback, as after a fall under zero torque.)
+LOOP_PARAMS = {SIM: ['command_timeout:=2.0', 'publish_rate_hz:=250.0', 'tick_rate_hz:=250.0'],
+               SERVO: ['stale_timeout:=0.5']}
 
 
 def spawn(module, backend, domain):
