@@ -7,7 +7,7 @@ cyclonedds.idl`` first runs the ``cyclonedds`` package's own ``__init__``, which
 binding of the C library (core, qos, domain, topic, pub, sub, builtin, dynamic) and loads libddsc:
 ~0.15 s of CPU on this machine, which a node on the rclpy backend paid at every start without
 using any of it.
-``cyclonedds.idl`` itself imports nothing outside its own folder (cyclonedds 11).
+``cyclonedds.idl`` itself imports nothing outside its own folder (cyclonedds 11); should a later\nversion need more, the plain import is the fallback.
 
 So, when cyclonedds is not loaded yet, its package module is created from its spec *without running
 its ``__init__``*, only for as long as ``cyclonedds.idl`` takes to import, and then removed from
@@ -29,6 +29,11 @@ def _import_idl():
             sys.modules['cyclonedds'] = importlib.util.module_from_spec(spec)   # its __init__ not run
             try:
                 return importlib.import_module('cyclonedds.idl'), importlib.import_module('cyclonedds.idl.types')
+            except ImportError:
+                # a cyclonedds whose idl layer needs the package's __init__: forget what this try
+                # loaded and import it the usual way below (slower start, same classes)
+                for name in [m for m in sys.modules if m.startswith('cyclonedds.')]:
+                    del sys.modules[name]
             finally:
                 del sys.modules['cyclonedds']
     # loaded already, or not installed (then the usual ImportError)
