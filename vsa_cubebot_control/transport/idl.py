@@ -7,7 +7,8 @@ cyclonedds.idl`` first runs the ``cyclonedds`` package's own ``__init__``, which
 binding of the C library (core, qos, domain, topic, pub, sub, builtin, dynamic) and loads libddsc:
 ~0.15 s of CPU on this machine, which a node on the rclpy backend paid at every start without
 using any of it.
-``cyclonedds.idl`` itself imports nothing outside its own folder (cyclonedds 11); should a later\nversion need more, the plain import is the fallback.
+``cyclonedds.idl`` itself imports nothing outside its own folder (cyclonedds 11); should a later
+version need more, the plain import is the fallback.
 
 So, when cyclonedds is not loaded yet, its package module is created from its spec *without running
 its ``__init__``*, only for as long as ``cyclonedds.idl`` takes to import, and then removed from
