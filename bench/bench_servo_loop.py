@@ -23,8 +23,9 @@ Side by side in one run: the same loop with ``bench/loop_echo_node.py`` in place
 Python message handling), each under normal scheduling and under ``rt`` = what a real-time
 deployment of a 1 kHz loop sets (SCHED_FIFO 20, a /dev/cpu_dma_latency 0 request and mlockall,
 through the nodes' VSA_CUBEBOT_RT_PRIORITY / _CPU_DMA_LATENCY_US / _LOCK_MEMORY; needs root or CAP_SYS_NICE,
-else the table says NOT APPLIED). Runs are interleaved (echo, servo, echo, servo, ...) so both
-see the same machine; counts are summed over the rounds. ``rt_pinned`` adds one CPU per node
+else the table says NOT APPLIED). Runs are interleaved (echo, servo, echo2, then servo, echo2, echo:
+each round starts one place further on, so no partner always runs first) so all see the same
+machine; counts are summed over the rounds. ``rt_pinned`` adds one CPU per node
 (VSA_CUBEBOT_CPU_AFFINITY: the sim on the first CPU, the servo or echo on the last). Goals (issue 6): p99 latency < 1 ms,
 missed cycles < 0.1 %. Random ROS_DOMAIN_ID per run; the first second after the first command
 is warm-up and not counted. Plot: complementary CDF of the latency per configuration.
@@ -435,8 +436,10 @@ def main() -> int:
 
 def run_bench(args: argparse.Namespace, modes: list, partners: list, transports: list, started: float) -> int:
     """The interleaved runs and the tables of :func:`main`."""
-    order = [(mode, partner, tr) for _ in range(args.rounds) for mode in modes for partner in partners
-             for tr in transports]
+    # each round starts the partners one place further on (echo servo echo2, servo echo2 echo, ...): a
+    # fixed order gave one place a bias under process churn (echo2/echo 2.30x, 8 rounds x 10 s)
+    order = [(mode, partner, tr) for r in range(args.rounds) for mode in modes
+             for partner in partners[r % len(partners):] + partners[:r % len(partners)] for tr in transports]
     runs: dict = {}
     notes: set = set()
     for i, key in enumerate(order):
