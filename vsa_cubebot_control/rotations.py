@@ -26,14 +26,13 @@ def _quaternion(w: float, x: float, y: float, z: float, order: str) -> pin.Quate
 
 def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
     """Unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a 3x3 rotation matrix."""
-    x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).normalized().coeffs()
-    q = np.array([w, x, y, z])
-    return q if q[0] >= 0 else -q
+    x, y, z, w = quaternion_xyzw(R)
+    return np.array([w, x, y, z])
 
 
 def quaternion_xyzw(R: np.ndarray) -> Tuple[float, float, float, float]:
-    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation matrix (geometry_msgs order): the
-    values of :func:`quaternion_wxyz`, as floats, without its arrays (the servo's 100 Hz feedback)."""
+    """Unit quaternion ``(x, y, z, w)``, ``w >= 0``, of a 3x3 rotation matrix (geometry_msgs order), as
+    floats (no arrays: the servo's 100 Hz feedback)."""
     x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).normalized().coeffs().tolist()
     return (x, y, z, w) if w >= 0 else (-x, -y, -z, -w)
 

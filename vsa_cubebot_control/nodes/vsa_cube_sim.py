@@ -59,7 +59,7 @@ from ..vsa.module_config import load_vsa_config
 from ._diagnostics import OK, WARN, Diagnostics
 from ._joint_names import module_state_names, preset_names, shaft_names
 from ._robot_state import RobotStatePublishers, load_description
-from ._stamps import time_msg
+from ._stamps import stamp_ns, time_msg
 from ._trajectory_msgs import FRAME_ID, name_order
 from ..topics import CLOCK, CONTACT_WRENCH, IN_CONTACT, MODULE_COMMAND, MODULE_MEASUREMENTS, PEN_TIP
 
@@ -219,12 +219,8 @@ class VsaCubeSim:
             self.diag.reject('command', str(exc))
             return
         self.eq, self.preset = eq, preset
-        if self.mode == 'lockstep' and not (self.clock_pub is not None and self._stamp_ns(msg) < self._sim_ns()):
+        if self.mode == 'lockstep' and not (self.clock_pub is not None and stamp_ns(msg.header.stamp) < self._sim_ns()):
             self._step()          # (with /clock: not for a command stamped before now, see the module docstring)
-
-    @staticmethod
-    def _stamp_ns(msg: JointTrajectory) -> int:
-        return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
     def _sim_ns(self) -> int:
         """The sim time (ns) as :meth:`_publish` stamps it."""

@@ -298,13 +298,9 @@ def encode_diagnostic_array(msg: DiagnosticArray) -> bytes:
             text(status.message)
             text(status.hardware_id)
             aligned_u32(len(status.values))
-            append = parts.append
-            for kv in status.values:              # (text() inlined: ~50 strings per servo status)
-                for value in (kv.key, kv.value):
-                    raw = value.encode('utf-8')
-                    pad = -off & 3
-                    append(_ZEROS[:pad] + _U32.pack(len(raw) + 1) + raw + b'\0')
-                    off += pad + 5 + len(raw)
+            for kv in status.values:
+                text(kv.key)
+                text(kv.value)
         return b''.join(parts)
     except (struct.error, TypeError, AttributeError, UnicodeEncodeError, ValueError):
         return msg.serialize()
