@@ -8,7 +8,6 @@ and back): every torque agrees to 1e-12 relative (max-norm), and so do the statu
 """
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -137,7 +136,7 @@ def test_fast_path_is_the_default_and_reference_is_plain():
 
 def test_compiled_kernel_is_built():
     """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_KERNEL=python opts out."""
-    if os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python':
+    if kernel_module.requested() == 'python':
         pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
     assert kernel_module.available(), kernel_module.IMPORT_ERROR
     assert CartesianStiffnessServo(ARMS['k1607'].robot).kernel == 'compiled'

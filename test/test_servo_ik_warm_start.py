@@ -10,7 +10,6 @@ the arm's self-motion; a fresh unfiltered far target is solved from the joint st
 """
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -26,7 +25,7 @@ from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 
 #: a compiled-kernel test skips only where VSA_CUBEBOT_KERNEL=python asks for the Python cycle; a kernel
 #: that is not built fails it (make setup and colcon build it), as test_servo_fast_path does
-PYTHON_ASKED = os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python'
+PYTHON_ASKED = kernel_module.requested() == 'python'
 COMPILED = pytest.mark.skipif(PYTHON_ASKED, reason=f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
 PATHS = ((True, 'compiled'), (True, 'python'), (False, 'auto'))
 

@@ -11,7 +11,6 @@ test_servo_null_space.py), the applied target and stiffness to 1e-12, the status
 """
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -24,11 +23,10 @@ from vsa_cubebot_control.servo.laws import LAWS
 from vsa_cubebot_control.servo.robot_model import Kinematics, transform
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 
-COMPILED = pytest.mark.skipif(not kernel_module.available(), reason='compiled servo kernel not built')
-#: a test whose servo takes kernel='auto': it runs compiled unless VSA_CUBEBOT_KERNEL=python asks for the
-#: pure-Python cycle (as test_servo_ik_warm_start)
-AUTO_COMPILED = pytest.mark.skipif(os.environ.get(kernel_module.ENV_VAR, '').strip().lower() == 'python',
-                                   reason='VSA_CUBEBOT_KERNEL=python: the pure-Python cycle is asked for')
+#: the compiled-cycle tests run wherever the kernel is wanted (a kernel that is not built fails them); only
+#: VSA_CUBEBOT_KERNEL=python, which asks for the pure-Python cycle, skips them (as test_servo_ik_warm_start)
+COMPILED = pytest.mark.skipif(kernel_module.requested() == 'python',
+                              reason='VSA_CUBEBOT_KERNEL=python: the pure-Python cycle is asked for')
 
 
 def _features(rng, servo, setup):
@@ -212,7 +210,6 @@ def test_null_space_term_is_dropped_at_a_singularity_and_the_law_goes_on(kernel,
 
 
 @COMPILED
-@AUTO_COMPILED
 @pytest.mark.parametrize('arm', sorted(ARMS))
 def test_no_per_cycle_feature_gate_every_feature_runs_compiled(arm):
     """With filters set (and in transition), null space, joint limits and the cap on, every ordinary

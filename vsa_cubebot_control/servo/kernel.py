@@ -64,6 +64,14 @@ def available() -> bool:
     return _servo_kernel is not None
 
 
+def requested() -> str:
+    """The kernel that ``VSA_CUBEBOT_KERNEL`` asks for ('auto' when unset); InputError for an unknown name."""
+    env = os.environ.get(ENV_VAR, 'auto').strip().lower() or 'auto'
+    if env not in KERNELS:
+        raise InputError(ENV_VAR, env, 'one of ' + ', '.join(KERNELS))
+    return env
+
+
 def choose(kernel: str, extension, import_error: str, what: str) -> bool:
     """Whether ``kernel`` ('auto', 'compiled', 'python') selects a compiled ``extension`` (a module or
     None); 'auto' follows ``VSA_CUBEBOT_KERNEL``. Raises InputError for an unknown name or for
@@ -71,10 +79,7 @@ def choose(kernel: str, extension, import_error: str, what: str) -> bool:
     if kernel not in KERNELS:
         raise InputError('kernel', kernel, 'one of ' + ', '.join(KERNELS))
     if kernel == 'auto':
-        env = os.environ.get(ENV_VAR, 'auto').strip().lower() or 'auto'
-        if env not in KERNELS:
-            raise InputError(ENV_VAR, env, 'one of ' + ', '.join(KERNELS))
-        kernel = env
+        kernel = requested()
     if kernel == 'compiled' and extension is None:
         raise InputError('kernel', kernel, f'an installed {what}',
                          f'it does not import ({import_error}); rebuild with a C compiler (make setup) or use '
