@@ -32,7 +32,8 @@ from pathlib import Path
 from process_cpu import cpu_ns  # (bench/, this script's folder)
 
 REPO = Path(__file__).resolve().parent.parent
-READY_MARK = 'started on the'          # vsa_cubebot_control.launcher.READY_MARK (what run_node logs)
+sys.path.insert(0, str(REPO))
+from vsa_cubebot_control.launcher import READY_MARK  # noqa: E402  (what run_node logs once a node is built)
 #: packages the import breakdown names (the rest is summed as "other")
 NAMED = ('vsa_cubebot_control', 'cyclonedds', 'rclpy', 'rosidl', 'msgs', 'scipy', 'pinocchio', 'numpy', 'yaml')
 #: the parameter file (config/) each node starts with, as test_ros2_packaging.py's `ros2 run` of it;
