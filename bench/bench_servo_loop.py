@@ -58,6 +58,7 @@ checkout (e.g. ``git archive <commit> | tar -x -C DIR``) interleaved, for before
 """
 
 import argparse
+import json
 import os
 import random
 import shutil
@@ -67,6 +68,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -74,6 +76,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 from vsa_cubebot_control.transport import runner  # noqa: E402
 from vsa_cubebot_control.plotting import pyplot, save_figure  # noqa: E402
+from vsa_cubebot_control.output_files import atomic_output  # noqa: E402
 from process_cpu import context_switches, cpu_ns  # noqa: E402  (bench/, this script's folder)
 GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
@@ -114,6 +117,91 @@ def stop_hogs(hogs: list) -> None:
         if proc.poll() is None:
             proc.kill()
         proc.wait()
+
+
+#: --load-churn: node tests that start and stop node processes all the time (the load under which
+#: the missed-cycle ratios came out worst), run again and again for the whole bench
+CHURN_TESTS = ('test/test_graph_bridge.py', 'test/test_servo_nodes.py', 'test/test_sim_torque_arm.py')
+
+
+def start_churn() -> subprocess.Popen:
+    """A loop of ``pytest CHURN_TESTS`` in a process group of its own (stopped by :func:`stop_churn`;
+    the loop also ends within one pytest run once this bench is gone)."""
+    loop = ('import os, subprocess, sys\nparent = os.getppid()\nwhile os.getppid() == parent:\n'
+            f'    subprocess.call([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *{list(CHURN_TESTS)!r}],'
+            ' stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)\n')
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    for key in runner.REAL_TIME_ENV_VARS:
+        env.pop(key, None)
+    return subprocess.Popen([sys.executable, '-c', loop], cwd=REPO, env=env, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop_churn(churn: Optional[subprocess.Popen]) -> None:
+    if churn is None:
+        return
+    try:
+        os.killpg(churn.pid, signal.SIGKILL)      # the loop, its pytest and the nodes that pytest started
+    except ProcessLookupError:
+        pass
+    churn.wait()
+
+
+#: --save-runs / --from-runs: what is kept of each run (the sim's latency file + the CPU figures)
+RUN_FIELDS = ('latency_ns', 'missed', 'missed_stamps_ns', 'checked', 'overruns', 'stale_steps', 'stale_checked',
+              'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'sim_cpu_us', 'wakeups', 'sim_wakeups')
+
+
+def save_runs(path: Path, runs: dict, meta: dict) -> None:
+    """Every run's figures and the bench's settings in one .npz (written atomically): ``--from-runs``
+    prints the tables again, or pools the rounds of several such files."""
+    arrays, index = {}, []
+    for (mode, partner, tr), rs in runs.items():
+        for k, r in enumerate(rs):
+            for field in RUN_FIELDS:
+                if field in r:
+                    arrays[f'{len(index)}/{field}'] = np.asarray(r[field])
+            index.append([mode, partner, tr, k])
+    arrays['meta'] = np.array(json.dumps({'runs': index, **meta}))
+
+    def write(tmp: str) -> None:
+        with open(tmp, 'wb') as fh:
+            np.savez(fh, **arrays)
+    atomic_output(path, write)
+
+
+def load_runs(paths: list) -> tuple:
+    """(runs, meta) pooled from files of :func:`save_runs`: the rounds of each file in turn, so that
+    round k of every column is still one interleaved round. Errors name the file and what is wrong."""
+    runs, metas = {}, []
+    for path in paths:
+        try:
+            with open(path, 'rb') as fh:
+                if fh.read(4) != b'PK\x03\x04':
+                    raise ValueError('not an .npz archive (no zip header)')
+            with np.load(path, allow_pickle=False) as archive:
+                meta = json.loads(str(archive['meta']))
+                part = {}
+                for i, (mode, partner, tr, _k) in enumerate(meta['runs']):
+                    part.setdefault((mode, partner, tr), []).append(
+                        {f: archive[f'{i}/{f}'] for f in RUN_FIELDS if f'{i}/{f}' in archive.files})
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise SystemExit(f'--from-runs {path}: not a file of --save-runs ({exc.__class__.__name__}: {exc})')
+        counts = {len(v) for v in part.values()}
+        if len(counts) != 1:
+            raise SystemExit(f'--from-runs {path}: the columns have different numbers of rounds {sorted(counts)}')
+        if runs and set(part) != set(runs):
+            raise SystemExit(f'--from-runs {path}: other columns ({sorted(part)}) than {paths[0]} ({sorted(runs)})')
+        for key, rs in part.items():
+            runs.setdefault(key, []).extend(rs)
+        metas.append(meta)
+    seconds = sorted({m['seconds'] for m in metas})
+    algorithms = sorted({m['algorithm'] for m in metas})
+    meta = {'seconds': seconds[0] if len(seconds) == 1 else float('nan'), 'algorithm': '/'.join(algorithms),
+            'load': '; '.join(f'{p}: {m.get("load", "?")}' for p, m in zip(paths, metas)),
+            'modes': list(dict.fromkeys(k[0] for k in runs)), 'partners': list(dict.fromkeys(k[1] for k in runs)),
+            'transports': list(dict.fromkeys(k[2] for k in runs))}
+    return runs, meta
 
 
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
@@ -401,9 +489,22 @@ def main() -> int:
     parser.add_argument('--load-hogs', type=int, default=0, metavar='N',
                         help='a controlled load: N busy-loop processes (normal scheduling, not pinned) running for '
                         'the whole bench, the same for every column (default 0)')
+    parser.add_argument('--load-churn', action='store_true',
+                        help='a controlled load of process churn: pytest of ' + ', '.join(CHURN_TESTS) + ' again and '
+                        'again for the whole bench (they start and stop node processes all the time)')
+    parser.add_argument('--save-runs', type=Path, metavar='FILE.npz',
+                        help="keep every run's figures (written atomically), for --from-runs")
+    parser.add_argument('--from-runs', type=Path, nargs='+', metavar='FILE.npz',
+                        help='run nothing: print the tables of runs kept by --save-runs; several files: their '
+                        'rounds pooled (each file\'s rounds stay interleaved rounds)')
     parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
                         help='latency CCDF plot (PNG)')
     args = parser.parse_args()
+    if args.from_runs:
+        runs, meta = load_runs(args.from_runs)
+        args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, None
+        print(f'runs of {", ".join(str(p) for p in args.from_runs)} (load: {meta["load"]})')
+        return report(args, runs, meta['modes'], meta['partners'], meta['transports'], set(), time.monotonic())
     from vsa_cubebot_control.transport.select import rclpy_available
     have_ros = rclpy_available()
     transports = [t.strip() for t in (args.transports or ('dds,ros' if have_ros else 'dds')).split(',') if t.strip()]
@@ -424,18 +525,57 @@ def main() -> int:
         parser.error('--transports ros: rclpy does not import (source ROS 2 first, e.g. bash tools/with_ros2.sh ...)')
     if not have_ros:
         print('(rclpy does not import here: dds columns only; run through tools/with_ros2.sh for the rclpy columns)')
+    if args.save_runs and args.breakdown:
+        parser.error('--save-runs keeps the loop runs, not the --breakdown profiles')
+    if args.save_runs and not args.save_runs.resolve().parent.is_dir():
+        parser.error(f'--save-runs {args.save_runs}: its folder does not exist')
     started = time.monotonic()
     hogs = start_hogs(args.load_hogs)
     if hogs:
         print(f'controlled load: {len(hogs)} busy-loop process(es) for the whole run')
+    churn = start_churn() if args.load_churn else None
+    if churn is not None:
+        print('controlled load: pytest of ' + ' '.join(CHURN_TESTS) + ', again and again, for the whole run')
     try:
         return run_bench(args, modes, partners, transports, started)
     finally:
+        stop_churn(churn)
         stop_hogs(hogs)
 
 
+def interval_decision(lo: float, hi: float, goal: float) -> str:
+    """What a bootstrap interval of a ratio says about ``ratio <= goal``."""
+    if np.isnan(lo) or np.isnan(hi):
+        return 'undecided: no misses in either column'
+    if hi <= goal:
+        return f'met: the whole interval [{lo:.2f}, {hi:.2f}] is <= {goal}'
+    if lo > goal:
+        return f'missed: the whole interval [{lo:.2f}, {hi:.2f}] is > {goal}'
+    return f'undecided at this length: the interval [{lo:.2f}, {hi:.2f}] spans {goal}'
+
+
+def decision_lines(runs: dict, mode: str, tr: str, partners: list) -> list:
+    """The missed-cycles goal read from the bootstrap intervals (servo/echo, and the echo against
+    itself: while its interval reaches past [1/goal, goal], the run is too short to tell a servo
+    that misses 1.5x as often from the echo)."""
+    a, b = runs[(mode, 'servo', tr)], runs[(mode, 'echo', tr)]
+    lines = [f'    servo/echo missed cycles, from the interval: '
+             f'{interval_decision(*bootstrap_interval(a, b, missed_fraction), GOAL_RATIO_MISSED)}']
+    if 'echo2' in partners:
+        lo, hi = bootstrap_interval(runs[(mode, 'echo2', tr)], b, missed_fraction)
+        if np.isnan(lo):
+            verdict = 'no misses in either echo column'
+        elif 1.0 / GOAL_RATIO_MISSED <= lo and hi <= GOAL_RATIO_MISSED:
+            verdict = f'[{lo:.2f}, {hi:.2f}], inside [{1 / GOAL_RATIO_MISSED:.2f}, {GOAL_RATIO_MISSED}]: long enough'
+        else:
+            verdict = (f'[{lo:.2f}, {hi:.2f}], not inside [{1 / GOAL_RATIO_MISSED:.2f}, {GOAL_RATIO_MISSED}]: '
+                       'too short to tell a 1.5x difference')
+        lines.append(f'    the echo against itself (echo2/echo) for comparison: {verdict}')
+    return lines
+
+
 def run_bench(args: argparse.Namespace, modes: list, partners: list, transports: list, started: float) -> int:
-    """The interleaved runs and the tables of :func:`main`."""
+    """The interleaved runs, then the tables of :func:`report` (and ``--save-runs``)."""
     # each round starts the partners one place further on (echo servo echo2, servo echo2 echo, ...): a
     # fixed order gave one place a bias under process churn (echo2/echo 2.30x, 8 rounds x 10 s)
     order = [(mode, partner, tr) for r in range(args.rounds) for mode in modes
@@ -446,6 +586,13 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
         raw = run_loop(key[1], key[0], key[2], args, f'[{i + 1}/{len(order)}]')
         notes |= raw.pop('notes')
         runs.setdefault(key, []).append(raw)
+    load = (f'{args.load_hogs} busy loops (--load-hogs)' if args.load_hogs else '') + \
+        (' + ' if args.load_hogs and args.load_churn else '') + ('pytest churn (--load-churn)' if args.load_churn else '')
+    load = load or 'no load of the bench\'s own'
+    load += f', load average {os.getloadavg()[0]:.2f} at the end'
+    if args.save_runs and not args.breakdown:
+        save_runs(args.save_runs, runs, {'seconds': args.seconds, 'algorithm': args.algorithm, 'load': load})
+        print(f'runs saved: {args.save_runs} (print again, or pool with other saved runs: --from-runs FILE [FILE ...])')
     if args.breakdown:
         if notes:
             print('NOT APPLIED: ' + '; '.join(sorted(notes)))
@@ -458,12 +605,19 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
         hogs = f', {args.load_hogs} of them from --load-hogs' if args.load_hogs else ''
         print(f'(load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores; {time.monotonic() - started:.0f} s)')
         return 0
+    return report(args, runs, modes, partners, transports, notes, started)
+
+
+def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, transports: list, notes: set,
+           started: float) -> int:
+    """The tables, the acceptance block and the plot of runs (measured now or ``--from-runs``)."""
+    rounds = min(len(v) for v in runs.values())
     results = {key: pooled(r) for key, r in runs.items()}
     print()
     print(f'closed loop + torque_arm_sim, 1 kHz, K-1607, over {" and ".join(transports)} (ros = rclpy + '
           f'rmw_cyclonedds_cpp); servo = cartesian_stiffness_servo '
           f'({args.algorithm}), echo = bench/loop_echo_node.py (answers at once, no control law: the floor of '
-          f'this machine + 2 DDS hops + Python message handling); {args.rounds} interleaved runs x '
+          f'this machine + 2 DDS hops + Python message handling); {rounds} interleaved runs x '
           f'{args.seconds:.0f} s per column')
     if notes:
         print('NOT APPLIED: ' + '; '.join(sorted(notes)))
@@ -519,7 +673,7 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
                     ratio = s_[key] / e[key] if e[key] else float('inf') if s_[key] else 0.0
                     print(f'  {mode} {tr} {title}: servo {s_[key]:.3f} / echo {e[key]:.3f} = {ratio:.2f} '
                           f'(goal <= {goal}) {"yes" if ratio <= goal else "NO"}')
-                if args.rounds > 1:
+                if rounds > 1:
                     print('    (not the acceptance statistic: how far the pooled ratios above move with the rounds)')
                     for line in uncertainty_lines(runs, mode, tr, 'servo'):
                         print(line)
@@ -529,6 +683,8 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
                               f'missed {safe_ratio(e2["missed"], e["missed"]):.2f}, p99 {safe_ratio(e2["p99"], e["p99"]):.2f}')
                         for line in uncertainty_lines(runs, mode, tr, 'echo2'):
                             print(line)
+                    for line in decision_lines(runs, mode, tr, partners):
+                        print(line)
                 base = results.get((mode, 'baseline', tr))
                 if base is not None:
                     print(f'  {mode} {tr} baseline servo ({args.baseline}): missed {base["missed"]:.3f} % '
