@@ -34,8 +34,10 @@ Issue 13 goals (ratios measured side by side, so they hold on any machine): serv
 cycles <= 1.5, p99 latency <= 1.5, process CPU time per cycle <= 2 (all threads, /proc schedstat,
 over the measured window, per joint state the sim published); the absolute goals above stay in the
 table for the record. The acceptance ratios are of the pooled figures: missed = misses summed over
-the rounds / cycles summed (servo over echo), p99 of all latency samples of a column pooled, CPU =
-the mean over the rounds of each run's CPU per cycle.
+the rounds / cycles summed, p99 of all latency samples of a column pooled, CPU = the mean over the
+rounds of each run's CPU per cycle; servo over the **echo floor** = both echo columns (echo and
+echo2, the same program run twice in every round) pooled, since session 6 (before: the echo column
+alone, which is still printed: one column of the same program came out 1.62x the other in 8 x 30 s).
 
 How far those ratios can be trusted (printed below them, labelled, not the acceptance statistic):
 ``echo2`` is the same echo node again as a third interleaved column (default partners
@@ -49,6 +51,16 @@ moves the pooled missed ratio by more than the goal's margin. Defaults 4 rounds 
 ``--load-hogs N``: a controlled load, N busy-loop processes (normal scheduling, not pinned) for the
 whole bench, the same for every column, so that "quiet or loaded" can be reproduced; the tables also
 print each process's thread wake-ups per cycle (voluntary context switches, /proc status).
+
+``--load-churn``: a controlled load of process churn, a loop of pytest of the node tests
+(test_graph_bridge, test_servo_nodes, test_sim_torque_arm: they start and stop node processes all the
+time) for the whole bench; the load under which the missed-cycle ratios came out worst.
+
+``--save-runs F.npz`` keeps every run's figures (atomically); ``--from-runs F.npz [G.npz ...]`` runs
+nothing and prints the tables again, the rounds of several files pooled. Under the acceptance
+block, the missed-cycles goal is also read from the bootstrap interval (met / missed / undecided at
+this length), and the echo's interval against itself says whether the run is long enough to tell a
+1.5x difference at all: at ~0.01 % missed (rt) that takes far more than the default 4 x 5 s.
 
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,
@@ -355,13 +367,23 @@ def pooled(runs: list) -> dict:
             'stalls': len(sizes), 'longest': ' '.join(str(v) for v in sizes[:4]), 'lat_ms': lat_ms}
 
 
+def flat_runs(items: list) -> list:
+    """The runs of a list of runs and/or lists of runs (a round of the echo floor: echo and echo2)."""
+    out = []
+    for item in items:
+        out.extend(item if isinstance(item, list) else [item])
+    return out
+
+
 def missed_fraction(runs: list) -> float:
     """Pooled missed-cycle fraction of runs (misses summed over cycles summed), as :func:`pooled`."""
+    runs = flat_runs(runs)
     return sum(int(r['missed']) for r in runs) / max(sum(int(r['checked']) for r in runs), 1)
 
 
 def pooled_p99(runs: list) -> float:
     """p99 (ms) of the pooled latency samples of runs, as :func:`pooled`."""
+    runs = flat_runs(runs)
     return float(np.percentile(np.concatenate([r['latency_ns'] for r in runs]) * 1e-6, 99))
 
 
@@ -392,17 +414,16 @@ def bootstrap_interval(num: list, den: list, stat, seed: int = 13) -> tuple:
     return float(np.quantile(values, tail, method='lower')), float(np.quantile(values, 1.0 - tail, method='higher'))
 
 
-def uncertainty_lines(runs: dict, mode: str, tr: str, num: str) -> list:
-    """Figures that show how far the acceptance ratios (num/echo, pooled over the rounds) can be
-    trusted: per-round ratios, their median, a bootstrap interval over rounds."""
-    a, b = runs[(mode, num, tr)], runs[(mode, 'echo', tr)]
+def uncertainty_lines(a: list, b: list, label: str) -> list:
+    """Figures that show how far a ratio of pooled figures (runs a over runs b, round by round) can
+    be trusted: per-round ratios, their median, a bootstrap interval over rounds."""
     lines = []
     for title, stat in (('missed cycles', missed_fraction), ('p99 latency', pooled_p99)):
         per = round_ratios(a, b, stat)
         lo, hi = bootstrap_interval(a, b, stat)
         finite = [v for v in per if np.isfinite(v)]
         med = f'{np.median(finite):.2f}' if finite else 'n/a'
-        lines.append(f'    {num}/echo {title}: per round {" ".join(f"{v:.2f}" if not np.isnan(v) else "0/0" for v in per)}; median {med}; '
+        lines.append(f'    {label} {title}: per round {" ".join(f"{v:.2f}" if not np.isnan(v) else "0/0" for v in per)}; median {med}; '
                      f'bootstrap {100 * BOOTSTRAP_LEVEL:.0f}% interval of the pooled ratio over rounds '
                      f'[{lo:.2f}, {hi:.2f}]')
     return lines
@@ -554,13 +575,13 @@ def interval_decision(lo: float, hi: float, goal: float) -> str:
     return f'undecided at this length: the interval [{lo:.2f}, {hi:.2f}] spans {goal}'
 
 
-def decision_lines(runs: dict, mode: str, tr: str, partners: list) -> list:
-    """The missed-cycles goal read from the bootstrap intervals (servo/echo, and the echo against
-    itself: while its interval reaches past [1/goal, goal], the run is too short to tell a servo
-    that misses 1.5x as often from the echo)."""
+def decision_lines(runs: dict, mode: str, tr: str, partners: list, floor: list, label: str) -> list:
+    """The missed-cycles goal read from the bootstrap intervals (servo over the floor, and the echo
+    against itself: while its interval reaches past [1/goal, goal], the run is too short to tell a
+    servo that misses 1.5x as often from the echo)."""
     a, b = runs[(mode, 'servo', tr)], runs[(mode, 'echo', tr)]
-    lines = [f'    servo/echo missed cycles, from the interval: '
-             f'{interval_decision(*bootstrap_interval(a, b, missed_fraction), GOAL_RATIO_MISSED)}']
+    lines = [f'    servo/{label} missed cycles, from the interval: '
+             f'{interval_decision(*bootstrap_interval(a, floor, missed_fraction), GOAL_RATIO_MISSED)}']
     if 'echo2' in partners:
         lo, hi = bootstrap_interval(runs[(mode, 'echo2', tr)], b, missed_fraction)
         if np.isnan(lo):
@@ -663,27 +684,39 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                   + ' '.join(f'{c:>14s}' for c in rcells))
     if 'servo' in partners and 'echo' in partners:
         print()
-        print('acceptance (issue 13), servo/echo measured side by side in this run:')
+        both = 'echo2' in partners
+        label = 'floor' if both else 'echo'
+        print('acceptance (issue 13), servo/' + label + ' measured side by side in this run' +
+              (' (the floor: the echo columns echo and echo2 pooled, the same program run twice in every round):'
+               if both else ':'))
+        goals = (('missed cycles', 'missed', GOAL_RATIO_MISSED), ('p99 latency', 'p99', GOAL_RATIO_P99),
+                 ('CPU time per cycle', 'cpu_us', GOAL_RATIO_CPU))
         for mode in modes:
             for tr in transports:
                 e, s_ = results[(mode, 'echo', tr)], results[(mode, 'servo', tr)]
-                for title, key, goal in (('missed cycles', 'missed', GOAL_RATIO_MISSED),
-                                         ('p99 latency', 'p99', GOAL_RATIO_P99),
-                                         ('CPU time per cycle', 'cpu_us', GOAL_RATIO_CPU)):
-                    ratio = s_[key] / e[key] if e[key] else float('inf') if s_[key] else 0.0
-                    print(f'  {mode} {tr} {title}: servo {s_[key]:.3f} / echo {e[key]:.3f} = {ratio:.2f} '
+                a = runs[(mode, 'servo', tr)]
+                floor = [[x, y] for x, y in zip(runs[(mode, 'echo', tr)], runs[(mode, 'echo2', tr)])] if both \
+                    else runs[(mode, 'echo', tr)]
+                f = pooled(flat_runs(floor)) if both else e
+                for title, key, goal in goals:
+                    ratio = s_[key] / f[key] if f[key] else float('inf') if s_[key] else 0.0
+                    print(f'  {mode} {tr} {title}: servo {s_[key]:.3f} / {label} {f[key]:.3f} = {ratio:.2f} '
                           f'(goal <= {goal}) {"yes" if ratio <= goal else "NO"}')
+                if both:
+                    e2 = results[(mode, 'echo2', tr)]
+                    print('    against one echo column alone (servo/echo, servo/echo2): ' + '; '.join(
+                        f'{title} {safe_ratio(s_[key], e[key]):.2f}, {safe_ratio(s_[key], e2[key]):.2f}'
+                        for title, key, _ in goals))
                 if rounds > 1:
                     print('    (not the acceptance statistic: how far the pooled ratios above move with the rounds)')
-                    for line in uncertainty_lines(runs, mode, tr, 'servo'):
+                    for line in uncertainty_lines(a, floor, f'servo/{label}'):
                         print(line)
-                    if 'echo2' in partners:
-                        e2 = results[(mode, 'echo2', tr)]
+                    if both:
                         print(f'    control: the echo against itself (echo2/echo, the noise floor of these ratios): '
                               f'missed {safe_ratio(e2["missed"], e["missed"]):.2f}, p99 {safe_ratio(e2["p99"], e["p99"]):.2f}')
-                        for line in uncertainty_lines(runs, mode, tr, 'echo2'):
+                        for line in uncertainty_lines(runs[(mode, 'echo2', tr)], runs[(mode, 'echo', tr)], 'echo2/echo'):
                             print(line)
-                    for line in decision_lines(runs, mode, tr, partners):
+                    for line in decision_lines(runs, mode, tr, partners, floor, label):
                         print(line)
                 base = results.get((mode, 'baseline', tr))
                 if base is not None:
@@ -692,8 +725,10 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                           f'{base["p99"]:.3f} ms ({base["p99"] / e["p99"]:.2f}x), CPU {base["cpu_us"]:.1f} us '
                           f'({base["cpu_us"] / e["cpu_us"]:.2f}x)')
     hogs = f', {args.load_hogs} of them from --load-hogs' if args.load_hogs else ''
+    load = 'printed from saved runs' if getattr(args, 'from_runs', None) else \
+        f'load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores'
     print(f'(servo/goal < 1 meets the goal (servo on {transports[0]}); servo/echo compares the servo with the floor '
-          f'measured in the same session; ros/dds is the rclpy figure over the dds one. Load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores; '
+          f'measured in the same session; ros/dds is the rclpy figure over the dds one. {load}; '
           f'{time.monotonic() - started:.0f} s)')
     plot(results, args.plot, args.algorithm)
     print(f'plot: {args.plot}')
