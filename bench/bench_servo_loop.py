@@ -433,12 +433,13 @@ def plot(results: dict, path: Path, algorithm: str) -> None:
     """Complementary CDF of the command latency per configuration, with the 1 ms deadline."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    # line style per (partner, transport): solid servo, dashed echo, dash-dot echo2 on dds; thinner on rclpy
+    styles = {'servo': '-', 'echo': '--', 'echo2': '-.'}
     for (mode, partner, transport), fig_ in results.items():
         lat = np.sort(fig_['lat_ms'])
         ccdf = 1.0 - np.arange(lat.size) / lat.size
         ax.step(lat, ccdf, where='post', label=f'{partner} {transport}, {mode}: {fig_["missed"]:.3f} % missed',
-                linestyle=('-' if partner == 'servo' else '--') if transport == 'dds' else (':' if partner == 'servo'
-                                                                                            else '-.'),
+                linestyle=styles.get(partner, ':'), linewidth=1.5 if transport == 'dds' else 0.8,
                 color=MODE_COLORS[mode])
     ax.axvline(1.0, color='k', linewidth=0.8)
     ax.axhline(GOAL_MISSED_PERCENT / 100.0, color='r', linewidth=0.8, linestyle=':')
@@ -450,7 +451,8 @@ def plot(results: dict, path: Path, algorithm: str) -> None:
     ax.set_ylim(1e-5, 1.5)
     ax.set_xlabel('command latency: command arrival at the sim - joint-state stamp (ms)')
     ax.set_ylabel('fraction of commands later than x')
-    ax.set_title(f'servo ({algorithm}) vs zero-compute echo, K-1607 sim, dds and rclpy, 1 kHz', fontsize=10)
+    transports = ' and '.join(dict.fromkeys('rclpy' if k[2] == 'ros' else k[2] for k in results))
+    ax.set_title(f'servo ({algorithm}) vs zero-compute echo, K-1607 sim, {transports}, 1 kHz', fontsize=10)
     ax.legend(fontsize=8, loc='lower left')
     ax.grid(True, which='both', alpha=0.3)
     path.parent.mkdir(parents=True, exist_ok=True)
