@@ -70,6 +70,7 @@ checkout (e.g. ``git archive <commit> | tar -x -C DIR``) interleaved, for before
 """
 
 import argparse
+import contextlib
 import json
 import os
 import random
@@ -219,13 +220,57 @@ def load_runs(paths: list) -> tuple:
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 #: what a real-time deployment of a 1 kHz loop sets (see transport/runner.py)
 RT_ENV = {runner.RT_ENV_VAR: '20', runner.DMA_LATENCY_ENV_VAR: '0', runner.LOCK_MEMORY_ENV_VAR: '1'}
-MODE_COLORS = {'normal': 'tab:orange', 'rt': 'tab:blue', 'rt_pinned': 'tab:green'}
+MODE_COLORS = {'normal': 'tab:orange', 'rt': 'tab:blue', 'rt_pinned': 'tab:green', 'rt_softirq': 'tab:purple'}
+#: rt_softirq: the kernel's softirq threads' real-time priority for the run (above the nodes' RT_ENV 20)
+KSOFTIRQD_PRIORITY = 50
 MODE_TITLES = {
     'normal': 'normal (CFS), no pinning',
     'rt': 'SCHED_FIFO 20 + cpu_dma_latency 0 us + mlockall (VSA_CUBEBOT_RT_PRIORITY=20, '
           'VSA_CUBEBOT_CPU_DMA_LATENCY_US=0, VSA_CUBEBOT_LOCK_MEMORY=1)',
     'rt_pinned': 'rt + one CPU per node (VSA_CUBEBOT_CPU_AFFINITY: sim on the first CPU, servo / echo on the last)',
+    'rt_softirq': f'rt + the kernel\'s softirq threads (ksoftirqd/N) at SCHED_FIFO {KSOFTIRQD_PRIORITY} during each run '
+                  '(restored after): the loopback receive work the kernel leaves to them then runs ahead of the nodes '
+                  'and of any normal-priority load',
 }
+
+
+def ksoftirqd_pids() -> list:
+    """PIDs of the kernel's per-CPU softirq threads (/proc/<pid>/comm ksoftirqd/N)."""
+    pids = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                if (entry / 'comm').read_text().startswith('ksoftirqd/'):
+                    pids.append(int(entry.name))
+            except OSError:          # (gone meanwhile)
+                pass
+    return pids
+
+
+class SoftirqPriority:
+    """For a ``with`` block: ksoftirqd at SCHED_FIFO KSOFTIRQD_PRIORITY, each thread's own policy and
+    priority restored at the end, however the block ends; ``note`` says why not, if it could not."""
+
+    def __enter__(self) -> 'SoftirqPriority':
+        self.saved, self.note = [], ''
+        pids = ksoftirqd_pids()
+        if not pids:
+            self.note = 'rt_softirq: no ksoftirqd thread found in /proc'
+        for pid in pids:
+            try:
+                saved = (pid, os.sched_getscheduler(pid), os.sched_getparam(pid))
+                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(KSOFTIRQD_PRIORITY))
+                self.saved.append(saved)
+            except OSError as exc:
+                self.note = f'rt_softirq: ksoftirqd (pid {pid}) not raised to SCHED_FIFO {KSOFTIRQD_PRIORITY}: {exc}'
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        for pid, policy, param in self.saved:
+            try:
+                os.sched_setscheduler(pid, policy, param)
+            except OSError:
+                pass
 
 
 def runner_ready_mark() -> str:
@@ -238,7 +283,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     env = dict(os.environ)
     for key in runner.REAL_TIME_ENV_VARS:
         env.pop(key, None)
-    if mode in ('rt', 'rt_pinned'):
+    if mode in ('rt', 'rt_pinned', 'rt_softirq'):
         env.update(RT_ENV)
     env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
     env['CYCLONEDDS_URI'] = LOOPBACK_URI      # both backends on loopback (the dds default; rmw reads it too)
@@ -496,8 +541,9 @@ def main() -> int:
     parser.add_argument('--rounds', type=int, default=4, help='runs per configuration, interleaved (>= 1); '
                         'the bootstrap interval over rounds needs several')
     parser.add_argument('--modes', default='normal,rt,rt_pinned', help="comma list of 'normal' (default "
-                        "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0 + mlockall; needs root) and "
-                        "'rt_pinned' (rt + one CPU per node)")
+                        "scheduling), 'rt' (SCHED_FIFO 20 + /dev/cpu_dma_latency 0 + mlockall; needs root), "
+                        "'rt_pinned' (rt + one CPU per node) and 'rt_softirq' (rt + ksoftirqd at SCHED_FIFO "
+                        f"{KSOFTIRQD_PRIORITY} during each run, restored after; needs root)")
     parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
     parser.add_argument('--transports', default=None,
                         help="comma list of 'dds' and 'ros' (rclpy); default dds,ros where rclpy imports, else dds")
@@ -606,7 +652,10 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
     runs: dict = {}
     notes: set = set()
     for i, key in enumerate(order):
-        raw = run_loop(key[1], key[0], key[2], args, f'[{i + 1}/{len(order)}]')
+        with SoftirqPriority() if key[0] == 'rt_softirq' else contextlib.nullcontext() as softirq:
+            raw = run_loop(key[1], key[0], key[2], args, f'[{i + 1}/{len(order)}]')
+        if softirq is not None and softirq.note:
+            notes.add(softirq.note)
         notes |= raw.pop('notes')
         runs.setdefault(key, []).append(raw)
     load = (f'{args.load_hogs} busy loops (--load-hogs)' if args.load_hogs else '') + \
