@@ -459,19 +459,22 @@ def bootstrap_interval(num: list, den: list, stat, seed: int = 13) -> tuple:
     return float(np.quantile(values, tail, method='lower')), float(np.quantile(values, 1.0 - tail, method='higher'))
 
 
-def uncertainty_lines(a: list, b: list, label: str) -> list:
+def uncertainty_lines(a: list, b: list, label: str) -> tuple:
     """Figures that show how far a ratio of pooled figures (runs a over runs b, round by round) can
-    be trusted: per-round ratios, their median, a bootstrap interval over rounds."""
+    be trusted: per-round ratios, their median, a bootstrap interval over rounds. Returns (lines,
+    the missed-cycles interval), the interval for :func:`decision_lines`."""
     lines = []
     for title, stat in (('missed cycles', missed_fraction), ('p99 latency', pooled_p99)):
         per = round_ratios(a, b, stat)
         lo, hi = bootstrap_interval(a, b, stat)
+        if stat is missed_fraction:
+            missed = (lo, hi)
         finite = [v for v in per if np.isfinite(v)]
         med = f'{np.median(finite):.2f}' if finite else 'n/a'
         lines.append(f'    {label} {title}: per round {" ".join(f"{v:.2f}" if not np.isnan(v) else "0/0" for v in per)}; median {med}; '
                      f'bootstrap {100 * BOOTSTRAP_LEVEL:.0f}% interval of the pooled ratio over rounds '
                      f'[{lo:.2f}, {hi:.2f}]')
-    return lines
+    return lines, missed
 
 
 def plot(results: dict, path: Path, algorithm: str) -> None:
@@ -623,15 +626,13 @@ def interval_decision(lo: float, hi: float, goal: float) -> str:
     return f'undecided at this length: the interval [{lo:.2f}, {hi:.2f}] spans {goal}'
 
 
-def decision_lines(runs: dict, mode: str, tr: str, partners: list, floor: list, label: str) -> list:
-    """The missed-cycles goal read from the bootstrap intervals (servo over the floor, and the echo
-    against itself: while its interval reaches past [1/goal, goal], the run is too short to tell a
-    servo that misses 1.5x as often from the echo)."""
-    a, b = runs[(mode, 'servo', tr)], runs[(mode, 'echo', tr)]
-    lines = [f'    servo/{label} missed cycles, from the interval: '
-             f'{interval_decision(*bootstrap_interval(a, floor, missed_fraction), GOAL_RATIO_MISSED)}']
-    if 'echo2' in partners:
-        lo, hi = bootstrap_interval(runs[(mode, 'echo2', tr)], b, missed_fraction)
+def decision_lines(servo: tuple, control: Optional[tuple], label: str) -> list:
+    """The missed-cycles goal read from the bootstrap intervals of :func:`uncertainty_lines`: servo over
+    the floor, and the echo against itself (``control``, None without echo2: while its interval reaches
+    past [1/goal, goal], the run is too short to tell a servo that misses 1.5x as often from the echo)."""
+    lines = [f'    servo/{label} missed cycles, from the interval: {interval_decision(*servo, GOAL_RATIO_MISSED)}']
+    if control is not None:
+        lo, hi = control
         if np.isnan(lo):
             verdict = 'no misses in either echo column'
         elif 1.0 / GOAL_RATIO_MISSED <= lo and hi <= GOAL_RATIO_MISSED:
@@ -760,14 +761,16 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                         for title, key, _ in goals))
                 if rounds > 1:
                     print('    (not the acceptance statistic: how far the pooled ratios above move with the rounds)')
-                    for line in uncertainty_lines(a, floor, f'servo/{label}'):
-                        print(line)
+                    lines, servo_interval = uncertainty_lines(a, floor, f'servo/{label}')
+                    control = None
                     if both:
-                        print(f'    control: the echo against itself (echo2/echo, the noise floor of these ratios): '
-                              f'missed {safe_ratio(e2["missed"], e["missed"]):.2f}, p99 {safe_ratio(e2["p99"], e["p99"]):.2f}')
-                        for line in uncertainty_lines(runs[(mode, 'echo2', tr)], runs[(mode, 'echo', tr)], 'echo2/echo'):
-                            print(line)
-                    for line in decision_lines(runs, mode, tr, partners, floor, label):
+                        lines.append(f'    control: the echo against itself (echo2/echo, the noise floor of these '
+                                     f'ratios): missed {safe_ratio(e2["missed"], e["missed"]):.2f}, p99 '
+                                     f'{safe_ratio(e2["p99"], e["p99"]):.2f}')
+                        control_lines, control = uncertainty_lines(runs[(mode, 'echo2', tr)], runs[(mode, 'echo', tr)],
+                                                                   'echo2/echo')
+                        lines += control_lines
+                    for line in lines + decision_lines(servo_interval, control, label):
                         print(line)
                 base = results.get((mode, 'baseline', tr))
                 if base is not None:
@@ -776,7 +779,7 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                           f'{base["p99"]:.3f} ms ({base["p99"] / e["p99"]:.2f}x), CPU {base["cpu_us"]:.1f} us '
                           f'({base["cpu_us"] / e["cpu_us"]:.2f}x)')
     hogs = f', {args.load_hogs} of them from --load-hogs' if args.load_hogs else ''
-    load = 'printed from saved runs' if getattr(args, 'from_runs', None) else \
+    load = 'printed from saved runs' if args.from_runs else \
         f'load average now: {os.getloadavg()[0]:.2f}{hogs} on {os.cpu_count()} cores'
     print(f'(servo/goal < 1 meets the goal (servo on {transports[0]}); servo/echo compares the servo with the floor '
           f'measured in the same session; ros/dds is the rclpy figure over the dds one. {load}; '
