@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from vsa_cubebot_control.arm_setup import load_arm
+from vsa_cubebot_control.servo import kernel as kernel_module
 from vsa_cubebot_control.sim import torque_arm
 from vsa_cubebot_control.sim.torque_arm import TorqueArmSim
 
@@ -71,9 +72,10 @@ def test_fast_step_rejects_bad_torque(bad):
 
 def test_compiled_step_is_built_and_selectable(monkeypatch):
     """make setup / colcon build it; VSA_CUBEBOT_KERNEL=python (or kernel='python') selects the Python step."""
-    if torque_arm.KERNEL_IMPORT_ERROR and __import__('os').environ.get('VSA_CUBEBOT_KERNEL', '') == 'python':
-        pytest.skip('VSA_CUBEBOT_KERNEL=python')
+    if torque_arm.KERNEL_IMPORT_ERROR and kernel_module.requested() == 'python':
+        pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python step is asked for')
     assert torque_arm._torque_arm_kernel is not None, torque_arm.KERNEL_IMPORT_ERROR
+    monkeypatch.delenv(kernel_module.ENV_VAR, raising=False)   # the default first; the variable is set below
     robot, plant = SETUP.robot, SETUP.friction
     assert TorqueArmSim(robot, 0.001, friction=plant).compiled
     assert not TorqueArmSim(robot, 0.001, friction=plant, kernel='python').compiled
