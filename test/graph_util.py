@@ -62,8 +62,11 @@ class Probe:
 
 
 class ParamClient:
-    """Sets parameters of a running dds node over its rcl parameter services (what ``ros2 param
-    set`` does with rmw_cyclonedds: ``rq/<node>/set_parametersRequest`` + 16-byte header)."""
+    """Sets and reads parameters of a running dds node over its rcl parameter services (what ``ros2
+    param set/get`` do with rmw_cyclonedds: ``rq/<node>/set_parametersRequest`` + 16-byte header)."""
+
+    #: how long one request waits for its reply before it is sent again, s
+    RESEND_S = 1.0
 
     def __init__(self, domain: int, node_fq_name: str):
         from cyclonedds.core import Policy, Qos
@@ -76,28 +79,54 @@ class ParamClient:
         self.dp = DomainParticipant(domain)
         qos = Qos(Policy.Reliability.Reliable(10**9), Policy.History.KeepLast(10))
         name = node_fq_name.rstrip('/')
-        self.w = DataWriter(self.dp, Topic(self.dp, f'rq{name}/set_parametersRequest', ps.SetParameters_Request), qos=qos)
-        self.r = DataReader(self.dp, Topic(self.dp, f'rr{name}/set_parametersReply', ps.SetParameters_Response), qos=qos)
+
+        def pair(service, request, reply):
+            return (DataWriter(self.dp, Topic(self.dp, f'rq{name}/{service}Request', request), qos=qos),
+                    DataReader(self.dp, Topic(self.dp, f'rr{name}/{service}Reply', reply), qos=qos))
+        self.set_pair = pair('set_parameters', ps.SetParameters_Request, ps.SetParameters_Response)
+        self.get_pair = pair('get_parameters', ps.GetParameters_Request, ps.GetParameters_Response)
         self.seq = 0
 
-    def set(self, name: str, value, kind: str, timeout: float = 15.0):
+    def call(self, pair, request, what: str, timeout: float):
+        """The reply to ``request``. This client has no ``clientid`` in its USER_DATA, so the server
+        cannot wait for its reply writer to match our reader: a reply sent before that match is
+        lost. The request is sent again (new ``seq``) every :attr:`RESEND_S` until one is answered;
+        the calls made here are idempotent."""
+        writer, reader = pair
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not (writer.get_matched_subscriptions()
+                                                   and reader.get_matched_publications()):
+            time.sleep(0.02)
+        sent = set()
+        while time.monotonic() < deadline:
+            self.seq += 1
+            request.guid, request.seq = 4242, self.seq
+            sent.add(self.seq)
+            writer.write(request)
+            resend = time.monotonic() + self.RESEND_S
+            while time.monotonic() < min(resend, deadline):
+                for reply in reader.take(N=10):
+                    if reply.guid == 4242 and reply.seq in sent:
+                        return reply
+                time.sleep(0.02)
+        raise AssertionError(f'no reply from the parameter service for {what} within {timeout} s '
+                             f'({len(sent)} requests sent)')
+
+    def set(self, name: str, value, kind: str, timeout: float = 20.0):
         """``(successful, reason)`` of setting one parameter (``kind``: ROS parameter type name)."""
         from vsa_cubebot_control.transport.messages import Parameter
-        self.seq += 1
-        req = self.ps.SetParameters_Request(guid=4242, seq=self.seq, parameters=[
+        req = self.ps.SetParameters_Request(parameters=[
             Parameter(name=name, value=self.ps.to_parameter_value(value, kind))])
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not (self.w.get_matched_subscriptions()
-                                                   and self.r.get_matched_publications()):
-            time.sleep(0.02)
-        self.w.write(req)
-        while time.monotonic() < deadline:
-            for reply in self.r.take(N=10):
-                if (reply.guid, reply.seq) == (req.guid, req.seq):
-                    res = reply.results[0]
-                    return bool(res.successful), res.reason
-            time.sleep(0.02)
-        raise AssertionError(f'no reply from {name} parameter service')
+        res = self.call(self.set_pair, req, f'setting {name}', timeout).results[0]
+        return bool(res.successful), res.reason
+
+    def get(self, name: str, timeout: float = 20.0):
+        """The value of one parameter, as a Python value."""
+        reply = self.call(self.get_pair, self.ps.GetParameters_Request(names=[name]), f'reading {name}', timeout)
+        return self.ps.from_parameter_value(reply.values[0])
+
+    def close(self):
+        self.dp = None
 
 
 def wait_ready(proc, timeout=30):

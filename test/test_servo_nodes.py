@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from graph_util import ParamClient
 from proc_util import make_env, spin_until
 from ros2_util import ROS2_CLI_MISSING, RCLPY_MISSING
 
@@ -148,62 +149,6 @@ class Bus:
 
     def close(self):
         self.t.shutdown()
-
-
-class ParamClient:
-    """A minimal rcl_interfaces parameter client over plain Cyclone DDS (rmw_cyclonedds service rules)."""
-
-    def __init__(self, node_fqn):
-        from cyclonedds.core import Policy, Qos
-        from cyclonedds.domain import DomainParticipant
-        from cyclonedds.pub import DataWriter
-        from cyclonedds.sub import DataReader
-        from cyclonedds.topic import Topic
-        from vsa_cubebot_control.transport import param_services as ps
-        self.ps = ps
-        self.dp = DomainParticipant(DOMAIN)
-        qos = Qos(Policy.Reliability.Reliable(10**9), Policy.History.KeepLast(10))
-        self.set_w = DataWriter(self.dp, Topic(self.dp, f'rq{node_fqn}/set_parametersRequest',
-                                               ps.SetParameters_Request), qos=qos)
-        self.set_r = DataReader(self.dp, Topic(self.dp, f'rr{node_fqn}/set_parametersReply',
-                                               ps.SetParameters_Response), qos=qos)
-        self.get_w = DataWriter(self.dp, Topic(self.dp, f'rq{node_fqn}/get_parametersRequest',
-                                               ps.GetParameters_Request), qos=qos)
-        self.get_r = DataReader(self.dp, Topic(self.dp, f'rr{node_fqn}/get_parametersReply',
-                                               ps.GetParameters_Response), qos=qos)
-        self.seq = 0
-
-    def _call(self, writer, reader, request, timeout=20):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not (writer.get_matched_subscriptions()
-                                                   and reader.get_matched_publications()):
-            time.sleep(0.02)
-        # the server's reply writer may match our reader a little after we see the match: resend
-        # the request (same seq; the calls here are idempotent) until a reply comes
-        self.seq += 1
-        request.guid, request.seq = 4242, self.seq
-        while time.monotonic() < deadline:
-            writer.write(request)
-            resend = time.monotonic() + 2.0
-            while time.monotonic() < min(resend, deadline):
-                for reply in reader.take(N=10):
-                    if (reply.guid, reply.seq) == (request.guid, request.seq):
-                        return reply
-                time.sleep(0.02)
-        raise AssertionError('no reply from the parameter service')
-
-    def set(self, name, value, kind):
-        from vsa_cubebot_control.transport.messages import Parameter
-        req = self.ps.SetParameters_Request(parameters=[Parameter(name=name,
-                                                                  value=self.ps.to_parameter_value(value, kind))])
-        return self._call(self.set_w, self.set_r, req).results[0]
-
-    def get(self, name):
-        reply = self._call(self.get_w, self.get_r, self.ps.GetParameters_Request(names=[name]))
-        return self.ps.from_parameter_value(reply.values[0])
-
-    def close(self):
-        self.dp = None
 
 
 def diag_values(status):
@@ -377,22 +322,22 @@ class TestServoAlone:
 
     def test_remote_parameter_set_rejects_with_reason_and_switches_algorithm(self, bus, servo_alone):
         """Through the rcl_interfaces parameter services (what ``ros2 param set`` calls)."""
-        client = ParamClient('/cartesian_stiffness_servo')
+        client = ParamClient(DOMAIN, '/cartesian_stiffness_servo')
         try:
-            bad = client.set('stiffness', [1000.0, 1000.0, 1000.0, 100.0, -100.0, 100.0], 'double_array')
-            assert not bad.successful and 'positive-definite' in bad.reason
+            ok, reason = client.set('stiffness', [1000.0, 1000.0, 1000.0, 100.0, -100.0, 100.0], 'double_array')
+            assert not ok and 'positive-definite' in reason
             assert client.get('stiffness') == [12000.0, 12000.0, 12000.0, 1200.0, 1200.0, 1200.0]
-            unknown = client.set('algorithm', 'impedance_magic', 'string')
-            assert not unknown.successful and 'dynamic_damping' in unknown.reason
+            ok, reason = client.set('algorithm', 'impedance_magic', 'string')
+            assert not ok and 'dynamic_damping' in reason
             assert client.get('algorithm') == 'jacobian_transpose'
-            ro = client.set('controller_name', 'other_controller', 'string')
-            assert not ro.successful and 'read-only' in ro.reason
-            ok = client.set('algorithm', '11', 'string')              # by equation number
-            assert ok.successful, ok.reason
+            ok, reason = client.set('controller_name', 'other_controller', 'string')
+            assert not ok and 'read-only' in reason
+            ok, reason = client.set('algorithm', '11', 'string')              # by equation number
+            assert ok, reason
             bus.command_for(bus.publish_state(FIGURE3))
             bus.wait(lambda: diag_values(bus.last_diag('cartesian_stiffness_servo'))['algorithm'] == 'dynamic_damping',
                      5, 'the switched algorithm in the diagnostics')
-            assert client.set('algorithm', 'jacobian_transpose', 'string').successful
+            assert client.set('algorithm', 'jacobian_transpose', 'string')[0]
         finally:
             client.close()
 
@@ -591,12 +536,12 @@ def test_sim_stale_command_gives_zero_torque_and_clamp_publishes_ft(bus):
         bus.spin(0.3)
         efforts = [s.effort for s in bus.states[n0:] if list(s.name) == JOINTS]
         assert efforts and all(np.allclose(e, 0.0) for e in efforts)
-        client = ParamClient('/sim_alone')
+        client = ParamClient(DOMAIN, '/sim_alone')
         try:
-            bad = client.set('torque_offset', [1.0, 2.0], 'double_array')
-            assert not bad.successful and '7 finite values' in bad.reason
+            ok, reason = client.set('torque_offset', [1.0, 2.0], 'double_array')
+            assert not ok and '7 finite values' in reason
             assert client.get('torque_offset') == [0.0] * 7
-            assert client.set('pedestal_clamp', False, 'bool').successful      # release: no more F/T
+            assert client.set('pedestal_clamp', False, 'bool')[0]      # release: no more F/T
             bus.spin(0.3)
             n_ft = len(ft)
             bus.spin(0.5)
