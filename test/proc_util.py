@@ -2,12 +2,28 @@
 
 import ast
 import os
+import random
 import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+
+_DOMAINS_GIVEN: set = set()
+_DOMAINS_LOCK = threading.Lock()
+
+
+def fresh_domain(low: int = 1, high: int = 200) -> int:
+    """A random ROS_DOMAIN_ID in ``[low, high]`` that no earlier call in this test process returned
+    (once all are used, any one of them again). Graphs that live side by side (the module fixtures of
+    one file) must not share one: two node processes that drew the same domain fed each other."""
+    with _DOMAINS_LOCK:
+        free = [d for d in range(low, high + 1) if d not in _DOMAINS_GIVEN] or list(range(low, high + 1))
+        domain = random.SystemRandom().choice(free)
+        _DOMAINS_GIVEN.add(domain)
+        return domain
 
 
 def make_env(domain: int) -> dict:

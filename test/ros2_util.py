@@ -7,7 +7,6 @@ use ``requires_ros2`` / ``requires_rclpy`` and are skipped, with the reason, whe
 
 import importlib.util
 import os
-import random
 import re
 import shutil
 import signal
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from proc_util import REPO, make_env, stop_together
+from proc_util import REPO, fresh_domain, make_env, stop_together  # noqa: F401  (fresh_domain: re-exported)
 
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 
@@ -49,20 +48,6 @@ requires_rclpy = pytest.mark.skipif(bool(RCLPY_MISSING), reason=RCLPY_MISSING)
 #: register topic types process-wide: two threads creating topics at once failed with
 #: ``DDS_RETCODE_ERROR ... upon initialisation of a cyclonedds.topic.Topic``)
 DDS_SETUP_LOCK = threading.Lock()
-
-_DOMAINS_GIVEN = set()
-_DOMAINS_LOCK = threading.Lock()
-
-
-def fresh_domain(low: int = 1, high: int = 200) -> int:
-    """A random ROS_DOMAIN_ID in [low, high] that no earlier call of this session returned (graphs that
-    run side by side must not share one; other engineers' runs on the machine pick theirs at random)."""
-    with _DOMAINS_LOCK:
-        free = [d for d in range(low, high + 1) if d not in _DOMAINS_GIVEN] or list(range(low, high + 1))
-        domain = random.SystemRandom().choice(free)
-        _DOMAINS_GIVEN.add(domain)
-        return domain
-
 
 #: what rmw_cyclonedds (or rcl/rclpy) prints when something on the wire is off
 RMW_COMPLAINT = re.compile(r'\[(WARN|ERROR)\][^\n]*\[rmw_cyclonedds_cpp\]|Failed to parse type hash|USER_DATA')

@@ -11,6 +11,7 @@ from vsa_cubebot_control.analysis.bag_analysis import analyze_bag
 from vsa_cubebot_control.bags.writer import McapBagWriter, write_bag
 from vsa_cubebot_control.metrics.drawing import drawing_metrics
 from vsa_cubebot_control.transport import messages as m
+from proc_util import fresh_domain
 
 REPO = Path(__file__).resolve().parent.parent
 RADIUS, OFFSET, CENTER = 0.05, 0.0015, np.array([0.25, 0.0, 0.1])
@@ -267,13 +268,12 @@ def _offline_demo(out: Path) -> dict:
 @pytest.fixture(scope='module')
 def demo_report(tmp_path_factory):
     """The demo's report.json and bags, produced here (never a pre-existing out/ folder)."""
-    import random
     import subprocess
     import sys
     out = tmp_path_factory.mktemp('demo')
     if not GRAPH_DEMO:
         return _offline_demo(out)
-    domain = str(random.SystemRandom().randint(101, 200))
+    domain = str(fresh_domain(101, 200))
     done = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.cli', 'demo', '--out', str(out),
                            '--sweep', '', '--domain-id', domain], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]

@@ -2,19 +2,19 @@
 traceback, nothing half-written; damaged bags report lost messages and the lost time range."""
 
 import json
-import random
 
 import pytest
 
 from vsa_cubebot_control.bags.writer import McapBagWriter, write_bag
 from vsa_cubebot_control.transport import messages as m
+from proc_util import fresh_domain
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
 
 
 @pytest.fixture(scope='module')
 def env():
-    return {'ROS_DOMAIN_ID': str(random.SystemRandom().randint(1, 200)), 'VSA_CUBEBOT_TRANSPORT': 'dds'}
+    return {'ROS_DOMAIN_ID': str(fresh_domain()), 'VSA_CUBEBOT_TRANSPORT': 'dds'}
 
 
 def _records(n=3000, chunk_every=None):

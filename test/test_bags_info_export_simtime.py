@@ -4,7 +4,6 @@ SIGKILLed recorder, and the bag items of issue 14 (overwrite, --plots on a file,
 import csv
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -23,7 +22,7 @@ from vsa_cubebot_control.transport import QoS, create_transport
 from vsa_cubebot_control.transport import messages as m
 
 from bag_recording import sigkilled_recording
-from proc_util import REPO, make_env
+from proc_util import REPO, fresh_domain, make_env
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
 PEER = str(Path(__file__).resolve().parent / 'bags_peer.py')
@@ -157,7 +156,7 @@ def test_export_varying_layouts_take_the_slow_path(tmp_path):
 # -- sim time -------------------------------------------------------------------------------
 def test_recorder_use_sim_time_parameter_logs_clock_time(tmp_path):
     """A recorder whose transport has use_sim_time:=true takes log times from /clock."""
-    os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
+    os.environ['ROS_DOMAIN_ID'] = str(fresh_domain())
     rec_t = create_transport('sim_recorder', backend='dds', parameter_overrides=['use_sim_time:=true'])
     pub_t = create_transport('sim_pub', backend='dds')
     clock = pub_t.create_publisher(m.Clock, '/clock', QoS.CLOCK)
@@ -184,7 +183,7 @@ def test_recorder_use_sim_time_parameter_logs_clock_time(tmp_path):
 def test_record_use_sim_time_gives_one_rate_per_topic(tmp_path, run_cli):
     """`record --use-sim-time` of a lockstep sim running 4x faster than real time: log times
     are sim time, so analyze shows 200 Hz from the log times and the stamps alike."""
-    env = make_env(random.SystemRandom().randint(1, 200))
+    env = make_env(fresh_domain())
     env['VSA_CUBEBOT_TRANSPORT'] = 'dds'
     out = tmp_path / 'sim.mcap'
     rec = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.cli', 'record', '-o', str(out), '/clock',
@@ -240,7 +239,7 @@ def test_record_refuses_to_replace_an_existing_bag(tmp_path, run_cli):
 def test_record_overwrite_replaces(tmp_path, run_cli):
     target = tmp_path / 'again.mcap'
     target.write_bytes(b'old')
-    env = {'VSA_CUBEBOT_TRANSPORT': 'dds', 'ROS_DOMAIN_ID': str(random.SystemRandom().randint(1, 200))}
+    env = {'VSA_CUBEBOT_TRANSPORT': 'dds', 'ROS_DOMAIN_ID': str(fresh_domain())}
     res = run_cli('record', '-o', target, '--duration', '0.5', '--overwrite', '--quiet', env=env)
     assert res.returncode == 0, res.stderr
     assert target.read_bytes()[:8] == b'\x89MCAP0\r\n'
@@ -268,7 +267,7 @@ def test_analyze_says_malformed_not_missing(tmp_path, run_cli):
 def test_bag_repair_of_a_sigkilled_recorder_opens_in_rosbags(tmp_path, run_cli):
     """issue 14 item 9: `vsa-cubebot bag repair` (and `reindex`) of a real SIGKILLed recorder."""
     from rosbags.highlevel import AnyReader
-    env = make_env(random.SystemRandom().randint(1, 200))
+    env = make_env(fresh_domain())
     env['VSA_CUBEBOT_TRANSPORT'] = 'dds'
     out = tmp_path / 'killed.mcap'
     part = sigkilled_recording(env, out, 16384, timeout=90, cwd=REPO)

@@ -5,7 +5,6 @@ both transports (real ``ros2 service call``), and an undecodable message skipped
 import json
 import os
 import pty
-import random
 import select
 import subprocess
 import sys
@@ -24,8 +23,8 @@ from vsa_cubebot_control.errors import InputError
 from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport import messages as m
 
-from proc_util import REPO, make_env
-from ros2_util import Ros2Call, fresh_domain, on_each, requires_ros2, ros2, ros2_env
+from proc_util import REPO, fresh_domain, make_env
+from ros2_util import Ros2Call, on_each, requires_ros2, ros2, ros2_env
 
 pytestmark = pytest.mark.filterwarnings('ignore::DeprecationWarning')
 PEER = str(Path(__file__).resolve().parent / 'bags_peer.py')
@@ -163,7 +162,7 @@ def test_cli_replay_goes_on_past_an_undecodable_message(tmp_path, run_cli):
         for k in range(100):
             w.write('/joint_states', b'\x00\x01\x00\x00\xff\xff' if k == 25 else m.serialize(_js(k)),
                     1_000_000_000 + k * 1_000_000)
-    env = {'ROS_DOMAIN_ID': str(random.SystemRandom().randint(1, 200)), 'VSA_CUBEBOT_TRANSPORT': 'dds'}
+    env = {'ROS_DOMAIN_ID': str(fresh_domain()), 'VSA_CUBEBOT_TRANSPORT': 'dds'}
     res = run_cli('replay', path, '--delay', '0.1', '--quiet', '--disable-keyboard-controls', env=env)
     assert res.returncode == 0, res.stderr
     assert 'replayed 99 messages' in res.stderr
@@ -248,7 +247,7 @@ class _PtyReader:
 def test_keyboard_controls_on_a_real_pty(tmp_path):
     """space pauses/resumes, right arrow plays the next message, up/down change the rate."""
     bag = _bag(tmp_path / 'k.mcap', n=50)
-    env = make_env(random.SystemRandom().randint(1, 200))
+    env = make_env(fresh_domain())
     env['VSA_CUBEBOT_TRANSPORT'] = 'dds'
     out = tmp_path / 'got.json'
     listener = _listener(env, out, 50)

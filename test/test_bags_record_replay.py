@@ -2,7 +2,6 @@
 
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -17,6 +16,7 @@ from vsa_cubebot_control.bags.reader import BagReader
 from vsa_cubebot_control.bags.writer import repair, write_bag
 from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport import messages as m
+from proc_util import fresh_domain
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow,
               pytest.mark.filterwarnings("ignore::DeprecationWarning")]
@@ -27,7 +27,7 @@ PEER = str(HERE / 'bags_peer.py')
 @pytest.fixture(scope='module')
 def env():
     e = dict(os.environ)
-    e['ROS_DOMAIN_ID'] = str(random.Random(os.getpid() ^ int(time.time())).randint(1, 200))
+    e['ROS_DOMAIN_ID'] = str(fresh_domain())
     e['VSA_CUBEBOT_TRANSPORT'] = 'dds'
     e['PYTHONPATH'] = str(HERE.parent) + os.pathsep + e.get('PYTHONPATH', '')
     return e

@@ -1,6 +1,5 @@
 """The recorder takes offered QoS from the transport's public discovery API (isolated domain)."""
 
-import random
 
 import pytest
 
@@ -8,13 +7,14 @@ from vsa_cubebot_control.bags.recorder import Recorder
 from vsa_cubebot_control.bags.writer import McapBagWriter
 from vsa_cubebot_control.transport import QoS, create_transport
 from vsa_cubebot_control.transport import messages as m
+from proc_util import fresh_domain
 
 pytestmark = [pytest.mark.integration, pytest.mark.filterwarnings('ignore::DeprecationWarning')]
 
 
 @pytest.fixture
 def pair(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 200)))
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain()))
     pub_side = create_transport('qos_probe_pub', backend='dds')
     rec_side = create_transport('qos_probe_rec', backend='dds')
     yield pub_side, rec_side

@@ -9,7 +9,6 @@ nist_static.run_static), whose figures the analysis must reproduce. Never skippe
 import importlib.util
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 
 from vsa_cubebot_control.analysis.bag_analysis import analyze_bag
+from proc_util import fresh_domain
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 REPO = Path(__file__).resolve().parent.parent
@@ -29,7 +29,7 @@ T0 = 1_700_000_000.0  # s, log-time origin of the core-built bags
 
 @pytest.fixture(scope='module')
 def domain():
-    return str(random.SystemRandom().randint(1, 200))
+    return str(fresh_domain())
 
 
 def _env(domain):

@@ -1,7 +1,6 @@
 """Issue 18 wiring: `stiffness_optimizer` parameter `objective`, `vsa-cubebot plan --objective`."""
 
 import json
-import random
 import subprocess
 import sys
 import time
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 
 from graph_util import ParamClient, Probe, spawn_node, wait_ready
-from proc_util import make_env, stop
+from proc_util import fresh_domain, make_env, stop
 from vsa_cubebot_control.design_setup import load_design_config, load_drawing_model
 from vsa_cubebot_control.nodes._joint_names import shaft_names, stiffness_names
 from vsa_cubebot_control.nodes._trajectory_msgs import parse_trajectory, trajectory_msg
@@ -19,7 +18,7 @@ from vsa_cubebot_control.stiffness.trajectory import drawing_geometry_along
 from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport.messages import JointTrajectory
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 EQ, STIFF = '/circle/equilibrium_trajectory', '/circle/stiffness_trajectory'
 
 

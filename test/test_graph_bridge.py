@@ -8,13 +8,12 @@ on a pseudo-terminal.
 """
 
 import math
-import random
 
 import numpy as np
 import pytest
 
 from graph_util import ParamClient, Probe, domain_fixtures, spawn_node
-from proc_util import stop
+from proc_util import fresh_domain, stop
 from vsa_cubebot_control.nodes._joint_names import preset_names, shaft_names
 from vsa_cubebot_control.nodes._trajectory_msgs import trajectory_msg
 from vsa_cubebot_control.transport import QoS
@@ -22,7 +21,7 @@ from vsa_cubebot_control.transport.messages import JointState, JointTrajectory
 
 pytestmark = pytest.mark.integration
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 PRESET, CMD = '/circle/preset_trajectory', '/vsa_cubes/command'
 NAMES = shaft_names() + preset_names()
 

@@ -17,6 +17,7 @@ import pytest
 
 from vsa_cubebot_control.bags import extract
 from vsa_cubebot_control.bags.reader import BagReader
+from proc_util import fresh_domain
 
 pytestmark = pytest.mark.integration
 
@@ -25,7 +26,7 @@ FIELDS = {'name', 'mse_mm2', 'contact_share', 'peak_force_n', 'mean_force_n', 'b
 
 
 def _domain():
-    return str(random.SystemRandom().randint(1, 200))
+    return str(fresh_domain())
 
 
 @pytest.fixture(scope='module')
@@ -243,7 +244,7 @@ def test_demos_started_together_never_take_the_same_domain():
         def sample(self, population, k):
             rest = [d for d in population if d != self.first]
             return [self.first] + rest[:k - 1]
-    domain = random.SystemRandom().randint(101, 200)
+    domain = fresh_domain(101, 200)
     holder = subprocess.Popen([sys.executable, '-c', 'import sys, time\n'
                                'from vsa_cubebot_control.experiments import graph_demo as g\n'
                                f'assert g._claim_domain({domain})\nprint("claimed", flush=True)\ntime.sleep(60)'],

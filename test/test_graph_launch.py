@@ -2,7 +2,6 @@
 
 import ast
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -11,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from proc_util import REPO, make_env, read_until, setup_py_nodes
+from proc_util import REPO, fresh_domain, make_env, read_until, setup_py_nodes
 from ros2_util import requires_ros2
 
 pytestmark = pytest.mark.integration
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 
 
 def launch(env, *extra):

@@ -6,14 +6,13 @@ with a diagnostic and never forwarded; stiffness outside the datasheet range is 
 """
 
 import math
-import random
 import time
 
 import numpy as np
 import pytest
 
 from graph_util import ParamClient, Probe, domain_fixtures, spawn_node, wait_ready
-from proc_util import stop
+from proc_util import fresh_domain, stop
 from vsa_cubebot_control.nodes._joint_names import preset_names, shaft_names, stiffness_names
 from vsa_cubebot_control.nodes._trajectory_msgs import parse_trajectory, trajectory_msg
 from vsa_cubebot_control.transport import QoS
@@ -21,7 +20,7 @@ from vsa_cubebot_control.transport.messages import JointTrajectory, Path
 
 pytestmark = pytest.mark.integration
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 EQ, STIFF, PRESET = '/circle/equilibrium_trajectory', '/circle/stiffness_trajectory', '/circle/preset_trajectory'
 
 

@@ -9,7 +9,6 @@ of the simulated arm and its torque commands are taken from its publisher.
 """
 
 import math
-import random
 import time
 
 import numpy as np
@@ -24,8 +23,9 @@ from vsa_cubebot_control.sim.torque_arm import TorqueArmSim
 from vsa_cubebot_control.transport import create_transport
 from vsa_cubebot_control.transport import lifecycle as lc
 from vsa_cubebot_control.transport.messages import Header, JointState, Time
+from proc_util import fresh_domain
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 
 
 # ---------------------------------------------------------------- the state machine

@@ -10,9 +10,6 @@ with the reason otherwise; CI runs as root.
 """
 
 import hashlib
-import json
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -21,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from proc_util import fresh_domain
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'tools'))
@@ -47,7 +45,7 @@ def lab():
 
 
 def _domain():
-    return str(random.SystemRandom().randint(1, 200))
+    return str(fresh_domain())
 
 
 def node(lab, host, name, domain, *params, config='unicast'):

@@ -7,7 +7,6 @@ import dataclasses
 import importlib
 import inspect
 import math
-import random
 import sys
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import pytest
 
 from vsa_cubebot_control.config_files import load_parameters, share_file
 from vsa_cubebot_control.parameter_table import Param, markdown_page
+from proc_util import fresh_domain
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'tools'))
@@ -116,7 +116,7 @@ def test_world_file_is_the_world_table():
 
 @pytest.fixture(scope='module')
 def dds_domain():
-    return random.SystemRandom().randint(1, 200)
+    return fresh_domain()
 
 
 @pytest.mark.parametrize('node, args', [

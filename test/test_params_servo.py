@@ -8,7 +8,6 @@ seed-001 gains (sec. 6: 12000 N/m, 1200 Nm/rad, zeta 0.7071) are the expected de
 import dataclasses
 import inspect
 import math
-import random
 
 import numpy as np
 import pytest
@@ -19,6 +18,7 @@ from vsa_cubebot_control.errors import InputError
 from vsa_cubebot_control.servo import laws, servo as servo_module
 from vsa_cubebot_control.servo.parameters import PARAMETERS
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
+from proc_util import fresh_domain
 
 
 @pytest.fixture(scope='module')
@@ -112,7 +112,7 @@ def test_node_declares_the_table_with_ranges(k1607):
     and range, read-only, and the range ros2 param describe shows; default_from ones from the arm."""
     from vsa_cubebot_control.nodes import cartesian_stiffness_servo as node_module
     from vsa_cubebot_control.transport import create_transport
-    tr = create_transport('cartesian_stiffness_servo', backend='dds', domain_id=random.SystemRandom().randint(1, 200))
+    tr = create_transport('cartesian_stiffness_servo', backend='dds', domain_id=fresh_domain())
     try:
         node_module.CartesianStiffnessServoNode(tr)
         assert set(tr.parameters.names()) - {'use_sim_time'} == set(PARAMETERS.names())

@@ -6,12 +6,11 @@ asked for, and fails (exit 2) when any process outside the run publishes on its 
 """
 
 import json
-import random
 
 import pytest
 
 from graph_util import Probe, spawn_node
-from proc_util import make_env, stop
+from proc_util import fresh_domain, make_env, stop
 from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport.messages import JointTrajectory
 
@@ -22,7 +21,7 @@ EQ = '/circle/equilibrium_trajectory'
 @pytest.fixture
 def foreign_planner():
     """A trajectory_planner with the config's 10 s period, on a domain of its own, its plan latched."""
-    domain = random.SystemRandom().randint(1, 100)          # the demo's isolated domains are 101..200
+    domain = fresh_domain(1, 100)          # the demo's isolated domains are 101..200
     proc = spawn_node(make_env(domain), 'trajectory_planner')
     probe = Probe(domain)
     try:

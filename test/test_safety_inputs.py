@@ -1,13 +1,12 @@
 """Issue 14: bad configuration, parameters and device text; each test fails on the code before the fix."""
 
 import math
-import random
 
 import numpy as np
 import pytest
 
 from graph_util import ParamClient, spawn_node
-from proc_util import make_env, stop
+from proc_util import fresh_domain, make_env, stop
 from vsa_cubebot_control.config_files import MAX_YAML_DEPTH, load_yaml_text, read_yaml
 from vsa_cubebot_control.errors import ConfigError
 from vsa_cubebot_control.transport.interface import NodeLogger
@@ -15,7 +14,7 @@ from vsa_cubebot_control.transport.parameters import parse_override
 from vsa_cubebot_control.vsa.command_check import command_violation
 from vsa_cubebot_control.vsa.emulator import ModuleEmulator
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 
 
 # ------------------------------------------------------------------ YAML (items 8 and 11)

@@ -17,14 +17,13 @@ is published as raw CDR bytes (``publish_serialized``), as a foreign writer woul
 """
 
 import math
-import random
 import time
 
 import numpy as np
 import pytest
 
 from graph_util import Probe, spawn_node
-from proc_util import make_env, stop
+from proc_util import fresh_domain, make_env, stop
 from vsa_cubebot_control.nodes._joint_names import module_state_names, preset_names, shaft_names, stiffness_names
 from vsa_cubebot_control.nodes._trajectory_msgs import trajectory_msg
 from vsa_cubebot_control.transport import QoS
@@ -252,7 +251,7 @@ class Harness:
     """One node process, a probe that feeds it and reads its outputs and /diagnostics."""
 
     def __init__(self, node, params, diag_prefix, inputs, outputs):
-        domain = random.SystemRandom().randint(1, 200)    # one domain per node: no node feeds another
+        domain = fresh_domain()    # one domain per node: no node feeds another
         self.proc = spawn_node(make_env(domain), node, *params)
         self.probe = Probe(domain, f'matrix_probe_{node}')
         self.node, self.diag_prefix = node, diag_prefix

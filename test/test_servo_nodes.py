@@ -7,7 +7,6 @@ breakaway levels) and from Pinocchio directly (gravity torque of the URDF), not 
 
 import ast
 import math
-import random
 import signal
 import subprocess
 import sys
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from graph_util import ParamClient
-from proc_util import make_env, spin_until
+from proc_util import fresh_domain, make_env, spin_until
 from ros2_util import ROS2_CLI_MISSING, RCLPY_MISSING
 
 from vsa_cubebot_control.nodes._effort_commands import command_source_stamp_ns
@@ -29,7 +28,7 @@ from vsa_cubebot_control.transport.messages import (DiagnosticArray, Float64Mult
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 REPO = Path(__file__).resolve().parent.parent
 JOINTS = [f'joint{i}' for i in range(1, 8)]
 FIGURE3 = [0.0, -0.97810, 0.0, -0.87510, 0.0, -1.28849, 0.0]   # config/nist_servo.yaml, static-test pose

@@ -7,7 +7,6 @@ over-limit torque), not from the code's output.
 
 import ast
 import math
-import random
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +15,7 @@ import pytest
 from vsa_cubebot_control.arm_setup import load_arm
 from vsa_cubebot_control.errors import ConfigError, InputError
 from vsa_cubebot_control.servo.servo import CartesianStiffnessServo, parse_transform
+from proc_util import fresh_domain
 
 REPO = Path(__file__).resolve().parent.parent
 PKG = REPO / 'vsa_cubebot_control'
@@ -107,7 +107,7 @@ def node():
     from vsa_cubebot_control.nodes.cartesian_stiffness_servo import CartesianStiffnessServoNode
     from vsa_cubebot_control.transport import create_transport
     tr = create_transport('cartesian_stiffness_servo', backend='dds',
-                          domain_id=random.SystemRandom().randint(1, 200))   # no params file: built-in defaults
+                          domain_id=fresh_domain())   # no params file: built-in defaults
     n = CartesianStiffnessServoNode(tr)
     sent = []
     n.cmd_pub.publish = lambda m: sent.append(np.array(m.data))
@@ -180,7 +180,7 @@ def test_sim_counts_a_missed_cycle_per_state_not_answered_within_one_period():
     from vsa_cubebot_control.nodes.torque_arm_sim import TorqueArmSimNode
     from vsa_cubebot_control.transport import create_transport
     from vsa_cubebot_control.transport.messages import Float64MultiArray, MultiArrayLayout
-    tr = create_transport('torque_arm_sim', backend='dds', domain_id=random.SystemRandom().randint(1, 200),
+    tr = create_transport('torque_arm_sim', backend='dds', domain_id=fresh_domain(),
                           parameter_overrides=['latency_skip_s:=0.0'])
     try:
         sim = TorqueArmSimNode(tr)
@@ -258,7 +258,7 @@ def test_servo_node_runs_a_six_dof_urdf_from_arm_config(tmp_path):
         load_arm('six')                                         # not in the installed file
     setup = load_arm('six', path=cfg)
     assert setup.robot.nv == 6 and setup.torque_rate_limit == 500.0
-    tr = create_transport('cartesian_stiffness_servo', backend='dds', domain_id=random.SystemRandom().randint(1, 200),
+    tr = create_transport('cartesian_stiffness_servo', backend='dds', domain_id=fresh_domain(),
                           parameter_overrides=['arm:=six', f'arm_config:={cfg}'])
     try:
         node = CartesianStiffnessServoNode(tr)
@@ -278,7 +278,7 @@ def test_nodes_exit_2_on_a_bad_arm_config(tmp_path):
     cfg = _six_dof_setup(tmp_path)
     broken = tmp_path / 'broken.yaml'
     broken.write_text(cfg.read_text().replace(str(tmp_path / 'six.urdf'), str(tmp_path / 'missing.urdf')))
-    env = dict(__import__('os').environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 200)))
+    env = dict(__import__('os').environ, ROS_DOMAIN_ID=str(fresh_domain()))
     for module in ('cartesian_stiffness_servo', 'torque_arm_sim'):
         out = subprocess.run([sys.executable, '-m', f'vsa_cubebot_control.nodes.{module}', '--transport', 'dds',
                               '--ros-args', '-p', 'arm:=six', '-p', f'arm_config:={broken}'],

@@ -4,7 +4,6 @@ Every test module picks its own random ROS_DOMAIN_ID so parallel runs on this ma
 cross-talk.
 """
 
-import random
 import signal
 import subprocess
 import sys
@@ -15,14 +14,14 @@ import pytest
 from cyclonedds.idl import IdlStruct
 from cyclonedds.idl import types as t
 
-from proc_util import check_decoder_subscription, check_timer_reset, make_env, spin_until, stop
+from proc_util import check_decoder_subscription, check_timer_reset, fresh_domain, make_env, spin_until, stop
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
 from vsa_cubebot_control.transport.messages import JointState, Parameter, ParameterValue, String, type_hash
 from vsa_cubebot_control.transport.messages import SetParametersResult as SetParametersResultMsg
 
 pytestmark = pytest.mark.integration
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 
 
 @pytest.fixture(scope='module')

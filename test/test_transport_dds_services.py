@@ -8,7 +8,6 @@ reader (lopsided discovery) would otherwise never get its reply. Checked here wi
 Cyclone client that follows those rules; test/test_ros2_cli.py runs the real ros2cli.
 """
 
-import random
 import re
 import threading
 import time
@@ -24,9 +23,10 @@ from cyclonedds.topic import Topic
 from vsa_cubebot_control.transport import create_transport
 from vsa_cubebot_control.transport import param_services as ps
 from vsa_cubebot_control.transport.dds_backend import REPLY_MATCH_TIMEOUT_S, service_user_data, user_data_value
+from proc_util import fresh_domain
 
 pytestmark = pytest.mark.integration
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 CSID = re.compile(r'^(serviceid|clientid)=( [0-9a-f]|[0-9a-f]{2})(\.[0-9a-f]{1,2}){15};typehash=RIHS01_[0-9a-f]{64};$')
 
 

@@ -1,18 +1,17 @@
 """The ros backend (rclpy). Skipped, with the reason, where rclpy does not import (ros2_util)."""
 
 import os
-import random
 
 import pytest
 
 from vsa_cubebot_control.transport import QoS, SetParametersResult, create_transport
 from vsa_cubebot_control.transport import messages as m
-from proc_util import check_decoder_subscription, check_timer_reset, spin_until
+from proc_util import check_decoder_subscription, check_timer_reset, fresh_domain, spin_until
 from ros2_util import requires_rclpy
 
 pytestmark = [pytest.mark.rclpy, requires_rclpy]
 
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 200)))
+os.environ.setdefault('ROS_DOMAIN_ID', str(fresh_domain()))
 # message mirrors only: service parts (pkg/srv/*, service_msgs/ServiceEventInfo; registered once
 # transport.services is imported) have no rclpy message class and are checked in test_bags_play_controls
 GRAPH_TYPES = [n for n in m.all_types()
@@ -173,7 +172,7 @@ def test_spin_once_runs_every_ready_callback_and_domain_id_isolates():
     """One spin_once drains what is ready (rclpy's own spin_once runs one callback), as on dds; a
     transport given ``domain_id`` is alone on that domain (its own rclpy context)."""
     import time
-    domain = random.SystemRandom().randint(1, 200)
+    domain = fresh_domain()
     a = create_transport('ros_burst_pub', backend='ros', domain_id=domain)
     b = create_transport('ros_burst_sub', backend='ros', domain_id=domain)
     other = create_transport('ros_other_domain', backend='ros', domain_id=(domain % 200) + 1)

@@ -1,17 +1,15 @@
 """run_node: argument handling, parameters from files and -p, remapping, exit status."""
 
 import os
-import random
 import threading
 import time
 
 import pytest
 
-from vsa_cubebot_control.errors import InputError
-from vsa_cubebot_control.transport import QoS, run_node
-from vsa_cubebot_control.transport.messages import String
+from vsa_cubebot_control.transport import run_node
+from proc_util import fresh_domain
 
-DOMAIN = random.SystemRandom().randint(1, 200)
+DOMAIN = fresh_domain()
 
 
 @pytest.fixture(autouse=True)
@@ -104,7 +102,7 @@ def test_bad_params_file_exits_2(tmp_path, capsys, text, word):
 def test_bad_qos_parameters_of_a_node_exit_2(param, word):
     import subprocess
     import sys
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 200)))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()))
     done = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.transport.demo_nodes', 'talker', '--transport',
                            'dds', '--ros-args', '-p', param, '-p', 'count:=1'], env=env, capture_output=True,
                           text=True, timeout=60)

@@ -2,7 +2,6 @@
 
 import json
 import os
-import random
 import subprocess
 import sys
 
@@ -14,6 +13,7 @@ from vsa_cubebot_control.bags.reader import BagReader
 from vsa_cubebot_control.transport import messages as m
 from vsa_cubebot_control.viz.bag_scene import read_scene
 from vsa_cubebot_control.rotations import matrix_from_wxyz
+from proc_util import fresh_domain
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 PERIOD = 2.0
@@ -23,7 +23,7 @@ FPS = 10.0
 @pytest.fixture(scope='module')
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp('vizdemo') / 'out'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(random.SystemRandom().randint(1, 200)), PYTHONUNBUFFERED='1')
+    env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()), PYTHONUNBUFFERED='1')
     r = subprocess.run([sys.executable, '-m', 'vsa_cubebot_control.cli', 'demo', '--out', str(out), '--period',
                         str(PERIOD), '--sweep', '', '--animation-fps', str(FPS)],
                        capture_output=True, text=True, env=env, timeout=400)

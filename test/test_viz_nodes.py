@@ -1,12 +1,11 @@
 """state_publisher, drawing_markers and servo_markers as real processes on the dds transport."""
 
-import random
 
 import numpy as np
 import pytest
 
 from graph_util import Probe, spawn_node
-from proc_util import make_env, stop
+from proc_util import fresh_domain, make_env, stop
 from vsa_cubebot_control.arm.dh import DHChain
 from vsa_cubebot_control.transport import QoS
 from vsa_cubebot_control.transport import messages as m
@@ -19,7 +18,7 @@ URDF = 'config/urdf/vsa_cubebot.urdf'
 
 @pytest.fixture
 def domain():
-    return random.SystemRandom().randint(1, 200)
+    return fresh_domain()
 
 
 def _tf_map(messages):

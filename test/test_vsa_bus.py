@@ -1,12 +1,10 @@
 """ModuleBus (pyserial) against the module emulator behind a real pseudo-terminal."""
 
 import math
-import os
 import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 
 from vsa_cubebot_control.errors import DeviceError, InputError

@@ -1,7 +1,6 @@
 """`vsa-cubebot plan --json` carries a module preset per joint and point (datasheet lookup)."""
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
