@@ -99,6 +99,8 @@ PARTNERS = {
     'echo': [str(REPO / 'bench' / 'loop_echo_node.py')],
     # the same echo again, interleaved as a third column: echo2/echo is the ratios' noise floor
     'echo2': [str(REPO / 'bench' / 'loop_echo_node.py')],
+    # the echo + --echo-busy-us of busy CPU before / after each answer: the servo's CPU time without its code
+    'echo_busy': [str(REPO / 'bench' / 'loop_echo_node.py')],
     'servo': ['-m', 'vsa_cubebot_control.nodes.cartesian_stiffness_servo'],
     'profiled': [str(REPO / 'bench' / 'servo_profile_node.py')],
     # the servo node of another checkout (--baseline DIR, e.g. the commit before a change), same sim
@@ -210,7 +212,9 @@ def load_runs(paths: list) -> tuple:
         metas.append(meta)
     seconds = sorted({m['seconds'] for m in metas})
     algorithms = sorted({m['algorithm'] for m in metas})
+    busy = sorted({tuple(m['echo_busy_us']) for m in metas if m.get('echo_busy_us')})
     meta = {'seconds': seconds[0] if len(seconds) == 1 else float('nan'), 'algorithm': '/'.join(algorithms),
+            'echo_busy_us': busy[0] if len(busy) == 1 else None,
             'load': '; '.join(f'{p}: {m.get("load", "?")}' for p, m in zip(paths, metas)),
             'modes': list(dict.fromkeys(k[0] for k in runs)), 'partners': list(dict.fromkeys(k[1] for k in runs)),
             'transports': list(dict.fromkeys(k[2] for k in runs))}
@@ -308,7 +312,10 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     cmd = PARTNERS[partner] + ['--transport', transport]
     if partner in ('profiled', 'profiled_baseline'):
         cmd += ['--profile-file', profile_file]
-    if partner not in ECHOES:
+    if partner == 'echo_busy':
+        before, after = args.echo_busy_us
+        cmd += ['--ros-args', '-p', f'busy_us:={before}', '-p', f'busy_after_us:={after}']
+    elif partner not in ECHOES:
         cmd += ['--ros-args'] + [a for p in servo_params for a in ('-p', p)]
     # `python -m` puts the working directory first on sys.path: run each node from its own tree
     tree = Path(args.baseline).resolve() if partner in ('baseline', 'profiled_baseline') else REPO
@@ -482,7 +489,7 @@ def plot(results: dict, path: Path, algorithm: str) -> None:
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
     # line style per (partner, transport): solid servo, dashed echo, dash-dot echo2 on dds; thinner on rclpy
-    styles = {'servo': '-', 'echo': '--', 'echo2': '-.'}
+    styles = {'servo': '-', 'echo': '--', 'echo2': '-.', 'echo_busy': ':'}
     for (mode, partner, transport), fig_ in results.items():
         lat = np.sort(fig_['lat_ms'])
         ccdf = 1.0 - np.arange(lat.size) / lat.size
@@ -538,6 +545,28 @@ def print_breakdown(runs: list, mode: str) -> None:
         print('garbage collections in the node over the whole run (start-up included): ' + ('; '.join(parts) or 'none'))
 
 
+def busy_pair(text: str) -> tuple:
+    """``--echo-busy-us BEFORE,AFTER`` (or one figure: before only) -> (before, after) us, each 0..900."""
+    try:
+        values = [float(v) for v in text.split(',')]
+    except ValueError:
+        values = []
+    if len(values) == 1:
+        values.append(0.0)
+    if len(values) != 2 or not all(0.0 <= v <= 900.0 for v in values) or sum(values) > 900.0:
+        raise argparse.ArgumentTypeError(f'{text!r}: BEFORE,AFTER in us, each 0 to 900, both within one 1 ms cycle')
+    return tuple(values)
+
+
+def busy_label(busy) -> str:
+    """'15 us busy before and 35 after each answer' of a (before, after) pair (saved runs: a list)."""
+    try:
+        before, after = busy
+    except (TypeError, ValueError):
+        return 'busy time unknown'
+    return f'{before:g} us busy before and {after:g} after each answer'
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=5.0, help='measured duration of each loop run (s)')
@@ -550,8 +579,12 @@ def main() -> int:
     parser.add_argument('--algorithm', default='jacobian_transpose', help='servo law')
     parser.add_argument('--transports', default=None,
                         help="comma list of 'dds' and 'ros' (rclpy); default dds,ros where rclpy imports, else dds")
-    parser.add_argument('--partners', default='echo,servo,echo2', help="comma list of 'echo', 'servo' and "
-                        "'echo2' (the echo again: echo2/echo is the ratios' noise floor)")
+    parser.add_argument('--partners', default='echo,servo,echo2', help="comma list of 'echo', 'servo', "
+                        "'echo2' (the echo again: echo2/echo is the ratios' noise floor) and 'echo_busy' (the echo "
+                        "+ --echo-busy-us of busy CPU per answer: the servo's CPU time without its code)")
+    parser.add_argument('--echo-busy-us', type=busy_pair, default=(15.0, 35.0), metavar='BEFORE,AFTER',
+                        help="echo_busy's busy time before and after each answer (us; default 15,35: about the "
+                        "servo's extra latency at p50 and its CPU per cycle over the echo's)")
     parser.add_argument('--servo-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='extra servo parameter (repeatable), e.g. diagnostics_rate_hz:=1.0')
     parser.add_argument('--breakdown', action='store_true', help='only the per-cycle cost breakdown: the servo '
@@ -575,6 +608,7 @@ def main() -> int:
     if args.from_runs:
         runs, meta = load_runs(args.from_runs)
         args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, None
+        args.echo_busy_us = meta['echo_busy_us']
         print(f'runs of {", ".join(str(p) for p in args.from_runs)} (load: {meta["load"]})')
         return report(args, runs, meta['modes'], meta['partners'], meta['transports'], set(), time.monotonic())
     from vsa_cubebot_control.transport.select import rclpy_available
@@ -589,7 +623,7 @@ def main() -> int:
     if not modes or any(m not in MODE_TITLES for m in modes) or args.rounds < 1 or not args.seconds > 0 \
             or not transports or any(t not in ('dds', 'ros') for t in transports) \
             or not partners or any(p not in PARTNERS for p in partners):
-        parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --transports dds, ros; --partners echo, servo, echo2; "
+        parser.error(f"--modes takes {', '.join(MODE_TITLES)}; --transports dds, ros; --partners {', '.join(PARTNERS)}; "
                      "--rounds >= 1; --seconds > 0")
     if args.load_hogs < 0:
         parser.error('--load-hogs takes a count >= 0')
@@ -664,7 +698,8 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
     load = load or 'no load of the bench\'s own'
     load += f', load average {os.getloadavg()[0]:.2f} at the end'
     if args.save_runs and not args.breakdown:
-        save_runs(args.save_runs, runs, {'seconds': args.seconds, 'algorithm': args.algorithm, 'load': load})
+        save_runs(args.save_runs, runs, {'seconds': args.seconds, 'algorithm': args.algorithm, 'load': load,
+                                         'echo_busy_us': args.echo_busy_us})
         print(f'runs saved: {args.save_runs} (print again, or pool with other saved runs: --from-runs FILE [FILE ...])')
     if args.breakdown:
         if notes:
@@ -719,6 +754,8 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
             ratios += [(f'servo/echo {t}', ('servo', t), ('echo', t)) for t in transports]
         if 'echo2' in partners and 'echo' in partners:
             ratios += [(f'echo2/echo {t}', ('echo2', t), ('echo', t)) for t in transports]
+        if 'echo_busy' in partners and 'echo' in partners:
+            ratios += [(f'busy/echo {t}', ('echo_busy', t), ('echo', t)) for t in transports]
         if 'ros' in transports and 'dds' in transports:
             ratios += [(f'{p} ros/dds', (p, 'ros'), (p, 'dds')) for p in partners]
         print(f'{"figure":34s} ' + ' '.join(f'{p + " " + t:>11s}' for p, t in columns) + f' {"goal":>7s} '
@@ -772,6 +809,14 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                         lines += control_lines
                     for line in lines + decision_lines(servo_interval, control, label):
                         print(line)
+                if 'echo_busy' in partners:
+                    b = results[(mode, 'echo_busy', tr)]
+                    print(f'    control: echo_busy (the echo + {busy_label(args.echo_busy_us)}, CPU per cycle '
+                          f'{b["cpu_us"]:.1f} us against the servo\'s {s_["cpu_us"]:.1f}) over the {label}: missed '
+                          f'{safe_ratio(b["missed"], f["missed"]):.2f}, p99 {safe_ratio(b["p99"], f["p99"]):.2f}')
+                    if rounds > 1:
+                        for line in uncertainty_lines(runs[(mode, 'echo_busy', tr)], floor, f'echo_busy/{label}')[0]:
+                            print(line)
                 base = results.get((mode, 'baseline', tr))
                 if base is not None:
                     print(f'  {mode} {tr} baseline servo ({args.baseline}): missed {base["missed"]:.3f} % '

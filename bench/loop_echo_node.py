@@ -7,11 +7,16 @@ gravity torque of the sim's start configuration (Nm, computed once), so the arm 
 still. What this loop misses is what the machine, the two DDS hops and the Python message
 handling miss by themselves; the servo's own share is the difference::
 
-    python bench/loop_echo_node.py --transport dds [--ros-args -p arm:=k1607]
+    python bench/loop_echo_node.py --transport dds [--ros-args -p arm:=k1607 -p busy_us:=0.0 -p busy_after_us:=0.0]
+
+``busy_us`` / ``busy_after_us`` > 0: spin that long on the CPU before / after each answer (a stand-in
+for the servo's compute, most of which comes after its write: what a partner with the servo's CPU
+time but none of its code misses).
 """
 
 import os
 import sys
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +37,11 @@ class LoopEchoNode:
 
     def __init__(self, transport: Transport) -> None:
         arm = transport.declare_parameter('arm', 'k1607', description='arm set-up (start configuration figure3)')
+        busy_us = transport.declare_parameter('busy_us', 0.0, description='busy CPU time before each answer (us)',
+                                              range_=(0.0, 900.0))
+        busy_after_us = transport.declare_parameter('busy_after_us', 0.0, range_=(0.0, 900.0),
+                                                    description='busy CPU time after each answer (us)')
+        self._busy_s, self._busy_after_s = busy_us * 1e-6, busy_after_us * 1e-6
         setup = load_arm(arm)
         model = setup.robot.model
         self.n = model.nv
@@ -46,8 +56,19 @@ class LoopEchoNode:
 
     def _on_joint_state(self, msg) -> None:
         stamp = msg.sec * 1_000_000_000 + msg.nanosec                          # (a fixed_cdr.JointStateArrays)
+        if self._busy_s:
+            spin(self._busy_s)
         self._msg.layout.dim[0].label = command_label(stamp)                   # as the servo does
         self.pub.publish(self._msg)
+        if self._busy_after_s:
+            spin(self._busy_after_s)
+
+
+def spin(seconds: float) -> None:
+    """Busy CPU time (s), no sleeping."""
+    until = time.perf_counter() + seconds
+    while time.perf_counter() < until:
+        pass
 
 
 if __name__ == '__main__':
