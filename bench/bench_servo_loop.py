@@ -187,8 +187,9 @@ def save_runs(path: Path, runs: dict, meta: dict) -> None:
 
 def load_runs(paths: list) -> tuple:
     """(runs, meta) pooled from files of :func:`save_runs`: the rounds of each file in turn, so that
-    round k of every column is still one interleaved round. Errors name the file and what is wrong."""
-    runs, metas = {}, []
+    round k of every column is still one interleaved round. Only the columns every file has are
+    pooled (``meta['left_out']``: the others). Errors name the file and what is wrong."""
+    runs, metas, left_out = {}, [], set()
     for path in paths:
         try:
             with open(path, 'rb') as fh:
@@ -205,8 +206,14 @@ def load_runs(paths: list) -> tuple:
         counts = {len(v) for v in part.values()}
         if len(counts) != 1:
             raise SystemExit(f'--from-runs {path}: the columns have different numbers of rounds {sorted(counts)}')
-        if runs and set(part) != set(runs):
-            raise SystemExit(f'--from-runs {path}: other columns ({sorted(part)}) than {paths[0]} ({sorted(runs)})')
+        if metas:
+            common = set(part) & set(runs)
+            if not common:
+                raise SystemExit(f'--from-runs {path}: no column in common with {", ".join(map(str, paths[:len(metas)]))} '
+                                 f'({sorted(part)} against {sorted(runs)})')
+            left_out |= (set(part) | set(runs)) - common
+            runs = {k: v for k, v in runs.items() if k in common}
+            part = {k: v for k, v in part.items() if k in common}
         for key, rs in part.items():
             runs.setdefault(key, []).extend(rs)
         metas.append(meta)
@@ -217,7 +224,7 @@ def load_runs(paths: list) -> tuple:
             'echo_busy_us': busy[0] if len(busy) == 1 else None,
             'load': '; '.join(f'{p}: {m.get("load", "?")}' for p, m in zip(paths, metas)),
             'modes': list(dict.fromkeys(k[0] for k in runs)), 'partners': list(dict.fromkeys(k[1] for k in runs)),
-            'transports': list(dict.fromkeys(k[2] for k in runs))}
+            'transports': list(dict.fromkeys(k[2] for k in runs)), 'left_out': sorted(left_out)}
     return runs, meta
 
 
@@ -610,6 +617,8 @@ def main() -> int:
         args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, None
         args.echo_busy_us = meta['echo_busy_us']
         print(f'runs of {", ".join(str(p) for p in args.from_runs)} (load: {meta["load"]})')
+        if meta['left_out']:
+            print('not in every file, left out: ' + ', '.join(' '.join(k) for k in meta['left_out']))
         return report(args, runs, meta['modes'], meta['partners'], meta['transports'], set(), time.monotonic())
     from vsa_cubebot_control.transport.select import rclpy_available
     have_ros = rclpy_available()

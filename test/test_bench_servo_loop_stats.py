@@ -87,5 +87,11 @@ def test_bad_saved_runs_are_refused_by_name(tmp_path):
     loop.save_runs(tmp_path / 'a.npz', columns(0), {'seconds': 1.0, 'algorithm': 'x', 'load': ''})
     fewer = {k: v for k, v in columns(0).items() if k[1] != 'echo2'}
     loop.save_runs(tmp_path / 'b.npz', fewer, {'seconds': 1.0, 'algorithm': 'x', 'load': ''})
-    with pytest.raises(SystemExit, match='b.npz: other columns'):
-        loop.load_runs([tmp_path / 'a.npz', tmp_path / 'b.npz'])
+    runs, meta = loop.load_runs([tmp_path / 'a.npz', tmp_path / 'b.npz'])   # only the columns both have
+    assert sorted(runs) == [('rt', 'echo', 'dds'), ('rt', 'servo', 'dds')]
+    assert meta['left_out'] == [('rt', 'echo2', 'dds')] and meta['partners'] == ['echo', 'servo']
+    assert len(runs[('rt', 'servo', 'dds')]) == 2 * len(columns(0)[('rt', 'servo', 'dds')])
+    elsewhere = {('normal', p, t): v for (_m, p, t), v in columns(0).items()}
+    loop.save_runs(tmp_path / 'c.npz', elsewhere, {'seconds': 1.0, 'algorithm': 'x', 'load': ''})
+    with pytest.raises(SystemExit, match='c.npz: no column in common'):
+        loop.load_runs([tmp_path / 'a.npz', tmp_path / 'c.npz'])
