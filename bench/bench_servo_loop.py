@@ -164,7 +164,8 @@ def stop_churn(churn: Optional[subprocess.Popen]) -> None:
 
 #: --save-runs / --from-runs: what is kept of each run (the sim's latency file + the CPU figures)
 RUN_FIELDS = ('latency_ns', 'missed', 'missed_stamps_ns', 'checked', 'overruns', 'stale_steps', 'stale_checked',
-              'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'sim_cpu_us', 'wakeups', 'sim_wakeups')
+              'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'sim_cpu_us', 'wakeups', 'sim_wakeups',
+              'ksoftirqd_runs', 'ksoftirqd_us')
 
 
 def save_runs(path: Path, runs: dict, meta: dict) -> None:
@@ -243,6 +244,19 @@ MODE_TITLES = {
                   '(restored after): the loopback receive work the kernel leaves to them then runs ahead of the nodes '
                   'and of any normal-priority load',
 }
+
+
+def ksoftirqd_schedstat() -> tuple:
+    """(CPU time ns, times run) of all ksoftirqd threads so far (/proc/<pid>/schedstat): softirq
+    work the kernel left to those threads instead of running it where it was raised."""
+    ns = runs = 0
+    for pid in ksoftirqd_pids():
+        try:
+            fields = Path(f'/proc/{pid}/schedstat').read_text().split()
+            ns, runs = ns + int(fields[0]), runs + int(fields[2])
+        except (OSError, ValueError, IndexError):
+            pass
+    return ns, runs
 
 
 def ksoftirqd_pids() -> list:
@@ -344,11 +358,14 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     if sim.poll() is None and other.poll() is None:
         t0, c0, s0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid)
         w0, v0 = context_switches(other.pid), context_switches(sim.pid)
+        k0 = ksoftirqd_schedstat()
         end = t0 + args.seconds
         while time.monotonic() < end and sim.poll() is None and other.poll() is None:
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
         wall = time.monotonic() - t0
-        cpu = {'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
+        k1 = ksoftirqd_schedstat()
+        cpu = {'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
+               'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
                'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
                'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
     stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
@@ -388,6 +405,8 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
         raw['wakeups'] = cpu['wakeups_per_s'] / rate
         raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
+        raw['ksoftirqd_runs'] = cpu['ksoftirqd_runs_per_s'] / rate * 1000.0
+        raw['ksoftirqd_us'] = cpu['ksoftirqd_ns_per_s'] / rate * 1e-3
     missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
     print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
     raw['notes'] = notes
@@ -414,7 +433,10 @@ def pooled(runs: list) -> dict:
     sim_cpu = [r['sim_cpu_us'] for r in runs if 'sim_cpu_us' in r]
     wakeups = [r['wakeups'] for r in runs if 'wakeups' in r]
     sim_wakeups = [r['sim_wakeups'] for r in runs if 'sim_wakeups' in r]
-    return {'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
+    k_runs = [r['ksoftirqd_runs'] for r in runs if 'ksoftirqd_runs' in r]
+    k_us = [r['ksoftirqd_us'] for r in runs if 'ksoftirqd_us' in r]
+    return {'ksoftirqd_runs': float(np.mean(k_runs)) if k_runs else float('nan'),
+            'ksoftirqd_us': float(np.mean(k_us)) if k_us else float('nan'),'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
             'wakeups': float(np.mean(wakeups)) if wakeups else float('nan'),
             'sim_wakeups': float(np.mean(sim_wakeups)) if sim_wakeups else float('nan'),
             'sim_cpu_us': float(np.mean(sim_cpu)) if sim_cpu else float('nan'), 'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
@@ -750,6 +772,8 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
             ('sim process CPU per cycle (us)', 'sim_cpu_us', None, '{:.1f}'),
             ('process thread wake-ups per cycle', 'wakeups', None, '{:.2f}'),
             ('sim thread wake-ups per cycle', 'sim_wakeups', None, '{:.2f}'),
+            ('ksoftirqd runs per 1000 cycles', 'ksoftirqd_runs', None, '{:.1f}'),
+            ('ksoftirqd CPU per cycle (us)', 'ksoftirqd_us', None, '{:.2f}'),
             ('stale steps, old definition (%)', 'stale', None, '{:.3f}'),
             ('sim ticks > 0.5 ms late (%)', 'late_ticks', None, '{:.3f}'),
             ('sim timer overruns (> 20 steps)', 'overruns', None, '{}'),
