@@ -303,6 +303,10 @@ def runner_ready_mark() -> str:
     return READY_MARK
 
 
+#: the node processes of the loop running now
+LOOP_CHILDREN: list = []
+
+
 def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, progress: str) -> dict:
     """One closed loop (torque_arm_sim + ``partner``, both on ``transport``); the sim's latency counters."""
     env = dict(os.environ)
@@ -342,6 +346,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     tree = Path(args.baseline).resolve() if partner in ('baseline', 'profiled_baseline') else REPO
     other = subprocess.Popen([sys.executable] + cmd, env=other_env, cwd=tree, stdout=logs['other'],
                              stderr=subprocess.STDOUT, text=True)
+    LOOP_CHILDREN[:] = [sim, other]          # (killed by main() if the bench is stopped mid-run)
     print(f'{progress} {mode:9s} {partner:5s} {transport:3s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
           f'{args.seconds:.0f} s ...', end='', flush=True)
 
@@ -634,6 +639,9 @@ def main() -> int:
     parser.add_argument('--plot', type=Path, default=REPO / 'out' / 'bench_servo_loop_latency.png',
                         help='latency CCDF plot (PNG)')
     args = parser.parse_args()
+    # SIGTERM (timeout, kill) unwinds like Ctrl-C: the hogs, the churn and ksoftirqd's priority are
+    # undone by their `finally` / `with` blocks (only SIGKILL leaves ksoftirqd at SCHED_FIFO)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if args.from_runs:
         runs, meta = load_runs(args.from_runs)
         args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, None
@@ -676,6 +684,10 @@ def main() -> int:
     try:
         return run_bench(args, modes, partners, transports, started)
     finally:
+        for proc in LOOP_CHILDREN:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
         stop_churn(churn)
         stop_hogs(hogs)
 
