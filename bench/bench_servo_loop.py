@@ -165,7 +165,7 @@ def stop_churn(churn: Optional[subprocess.Popen]) -> None:
 #: --save-runs / --from-runs: what is kept of each run (the sim's latency file + the CPU figures)
 RUN_FIELDS = ('latency_ns', 'missed', 'missed_stamps_ns', 'checked', 'overruns', 'stale_steps', 'stale_checked',
               'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'sim_cpu_us', 'wakeups', 'sim_wakeups',
-              'ksoftirqd_runs', 'ksoftirqd_us')
+              'ksoftirqd_runs', 'ksoftirqd_us', 'udp_drops')
 
 
 def save_runs(path: Path, runs: dict, meta: dict) -> None:
@@ -244,6 +244,16 @@ MODE_TITLES = {
                   '(restored after): the loopback receive work the kernel leaves to them then runs ahead of the nodes '
                   'and of any normal-priority load',
 }
+
+
+def udp_receive_drops() -> int:
+    """Datagrams the kernel dropped because a UDP socket's receive buffer was full, since boot, all
+    sockets of this network namespace (/proc/net/snmp Udp RcvbufErrors); -1 if unreadable."""
+    try:
+        lines = [line.split() for line in Path('/proc/net/snmp').read_text().splitlines() if line.startswith('Udp:')]
+        return int(lines[1][lines[0].index('RcvbufErrors')])
+    except (OSError, ValueError, IndexError):
+        return -1
 
 
 def ksoftirqd_schedstat() -> tuple:
@@ -363,13 +373,14 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     if sim.poll() is None and other.poll() is None:
         t0, c0, s0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid)
         w0, v0 = context_switches(other.pid), context_switches(sim.pid)
-        k0 = ksoftirqd_schedstat()
+        k0, u0 = ksoftirqd_schedstat(), udp_receive_drops()
         end = t0 + args.seconds
         while time.monotonic() < end and sim.poll() is None and other.poll() is None:
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
         wall = time.monotonic() - t0
-        k1 = ksoftirqd_schedstat()
-        cpu = {'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
+        k1, u1 = ksoftirqd_schedstat(), udp_receive_drops()
+        cpu = {'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
+               'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
                'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
                'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
                'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
@@ -410,6 +421,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
         raw['wakeups'] = cpu['wakeups_per_s'] / rate
         raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
+        raw['udp_drops'] = cpu['udp_drops']
         raw['ksoftirqd_runs'] = cpu['ksoftirqd_runs_per_s'] / rate * 1000.0
         raw['ksoftirqd_us'] = cpu['ksoftirqd_ns_per_s'] / rate * 1e-3
     missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
@@ -440,8 +452,11 @@ def pooled(runs: list) -> dict:
     sim_wakeups = [r['sim_wakeups'] for r in runs if 'sim_wakeups' in r]
     k_runs = [r['ksoftirqd_runs'] for r in runs if 'ksoftirqd_runs' in r]
     k_us = [r['ksoftirqd_us'] for r in runs if 'ksoftirqd_us' in r]
-    return {'ksoftirqd_runs': float(np.mean(k_runs)) if k_runs else float('nan'),
-            'ksoftirqd_us': float(np.mean(k_us)) if k_us else float('nan'),'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
+    drops = [float(r['udp_drops']) for r in runs if 'udp_drops' in r]
+    return {'udp_drops': float(np.sum(drops)) if drops else float('nan'),
+            'ksoftirqd_runs': float(np.mean(k_runs)) if k_runs else float('nan'),
+            'ksoftirqd_us': float(np.mean(k_us)) if k_us else float('nan'),
+            'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
             'wakeups': float(np.mean(wakeups)) if wakeups else float('nan'),
             'sim_wakeups': float(np.mean(sim_wakeups)) if sim_wakeups else float('nan'),
             'sim_cpu_us': float(np.mean(sim_cpu)) if sim_cpu else float('nan'), 'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
@@ -784,6 +799,7 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
             ('sim process CPU per cycle (us)', 'sim_cpu_us', None, '{:.1f}'),
             ('process thread wake-ups per cycle', 'wakeups', None, '{:.2f}'),
             ('sim thread wake-ups per cycle', 'sim_wakeups', None, '{:.2f}'),
+            ('UDP receive-buffer drops (system)', 'udp_drops', None, '{:.0f}'),
             ('ksoftirqd runs per 1000 cycles', 'ksoftirqd_runs', None, '{:.1f}'),
             ('ksoftirqd CPU per cycle (us)', 'ksoftirqd_us', None, '{:.2f}'),
             ('stale steps, old definition (%)', 'stale', None, '{:.3f}'),
