@@ -10,6 +10,7 @@ with the reason otherwise; CI runs as root.
 """
 
 import hashlib
+import re
 import signal
 import subprocess
 import sys
@@ -402,3 +403,40 @@ for line in sockets.splitlines():
     assert packets > 10, counters                              # the workstation did try to reach it
     sockets = [line.split()[1] for line in out_a.splitlines() if line.startswith('SOCKET')]
     assert sorted(s.rsplit(':', 1)[0] for s in sockets) == ['0.0.0.0', '0.0.0.0', '127.0.0.1'], sockets
+
+
+def longest_stall(missed_stamps_ns) -> int:
+    """The most missed cycles in a row (misses < 1.5 periods of 1 ms apart belong to one stall)."""
+    stamps = np.sort(np.asarray(missed_stamps_ns, dtype=np.int64))
+    if stamps.size == 0:
+        return 0
+    starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
+    return int(np.diff(np.append(starts, stamps.size)).max())
+
+
+def test_servo_loop_on_a_lossy_loopback_loses_single_cycles_not_a_repair_time(lab, tmp_path):
+    """The closed loop of bench/bench_servo_loop.py (torque_arm_sim + cartesian_stiffness_servo, 1 kHz,
+    the package's default loopback Cyclone config) on one host whose ``lo`` drops 1 % of the UDP
+    datagrams (joint states, commands, discovery). Both nodes read their 1 kHz stream best effort,
+    the newest sample only (QoS.LATEST), so a lost datagram costs the loop a cycle or a few. With
+    reliable readers one loss held every later sample back until Cyclone's heartbeat-driven repair
+    (100 ms with this config): stalls of ~100 missed cycles in a row, several per 10 s (session 7,
+    doc/servo_nodes.md; on a quiet loopback without nftables, ~1 run of 30 s in 24)."""
+    runs = tmp_path / 'runs.npz'
+    lab._nft('robot', 'add rule inet vsa input iifname lo meta l4proto udp numgen random mod 100 < 1 counter drop')
+    try:
+        res = lab.run('robot', [PY, str(REPO / 'bench' / 'bench_servo_loop.py'), '--modes', 'normal', '--transports',
+                                'dds', '--partners', 'servo', '--rounds', '1', '--seconds', '10', '--save-runs', str(runs),
+                                '--plot', str(tmp_path / 'latency.png')], lab.env('robot', config='loopback'), timeout=300)
+        dropped = [int(n) for n in re.findall(r'counter packets (\d+)', lab.counters('robot'))]
+    finally:
+        lab.restore('robot')
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert sum(dropped) > 100, dropped                          # the loss was there
+    with np.load(runs) as archive:
+        checked, missed, stamps = int(archive['0/checked']), int(archive['0/missed']), archive['0/missed_stamps_ns']
+    print(f'{checked} cycles, {missed} missed ({100 * missed / checked:.2f} %), longest stall '
+          f'{longest_stall(stamps)} cycles, datagrams dropped {dropped}')
+    assert checked > 8000
+    assert longest_stall(stamps) < 30, longest_stall(stamps)    # never a repair time (~100 ms) in a row
+    assert missed / checked < 0.1                                 # (~2 % of the cycles lose one of two hops)

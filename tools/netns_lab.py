@@ -126,7 +126,7 @@ class Lab:
         """Drop ``percent`` % (random, per packet) of what arrives on the host's eth0; 0 removes it."""
         self._nft(host, 'flush chain inet vsa input')
         if percent:
-            self._nft(host, f'add rule inet vsa input iifname eth0 numgen random mod 100 < {int(percent)} drop')
+            self._nft(host, f'add rule inet vsa input iifname eth0 numgen random mod 100 < {int(percent)} counter drop')
 
     def cut(self, host: str) -> None:
         """Cut the host's link: drop everything in and out of its eth0."""

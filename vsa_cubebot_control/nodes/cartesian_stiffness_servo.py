@@ -73,8 +73,8 @@ from ._stamps import stamp_ns
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
-#: Joint-state reader QoS: stream QoS (reliable, volatile) with reader depth 1 (matches any stream writer).
-LATEST = QoS(QoS.STREAM.reliability, QoS.STREAM.durability, QoS.STREAM.history, 1)
+#: Joint-state reader QoS: the newest state, best effort (QoS.LATEST; matches any stream writer).
+LATEST = QoS.LATEST
 
 #: The commanded wrench while not servoing (N, Nm).
 _NO_WRENCH = (0.0,) * 6

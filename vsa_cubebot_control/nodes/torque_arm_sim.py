@@ -8,7 +8,7 @@ through a 6-axis F/T sensor)::
         [--params-file config/torque_arm_sim.yaml] [--ros-args -p pedestal_clamp:=true]
 
 Subscribes ``/<controller_name>/commands`` (std_msgs/Float64MultiArray, joint torques in Nm in
-the order of parameter ``joints``, command QoS). Publishes ``/joint_states`` (stream QoS;
+the order of parameter ``joints``; read best effort, the newest only: ``QoS.LATEST``). Publishes ``/joint_states`` (stream QoS;
 position rad, velocity rad/s, effort = the applied torque command in Nm; header.stamp = wall
 time of publication), ``/ft_sensor/wrench`` (WrenchStamped, the force/torque the pedestal
 exerts on the tool, N and Nm in ``base_link`` axes, only while clamped) and ``/diagnostics``.
@@ -227,7 +227,7 @@ class TorqueArmSimNode:
         self.state_pub = transport.create_publisher(JointState, JOINT_STATES, QoS.STREAM)
         self.ft_pub = transport.create_publisher(WrenchStamped, FT_WRENCH, QoS.STREAM)
         self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
-        transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.COMMAND)
+        transport.create_subscription(Float64MultiArray, f'/{controller}/commands', self._on_command, QoS.LATEST)
         transport.create_timer(self.tick, self._on_timer)
         self._diagnostics_due = False
         transport.create_timer(1.0 / diag_rate, self._on_diagnostics_timer)

@@ -74,8 +74,9 @@ class QoS:
     10 = ROS default), ``QoS.COMMAND`` (reliable, volatile, keep-last 1), ``QoS.SENSOR_DATA``
     (best effort, volatile, keep-last 5 = rclpy qos_profile_sensor_data), ``QoS.CLOCK``
     (reliable, volatile, keep-last 1, what /clock is published with by replay) and
-    ``QoS.CLOCK_SUB`` (best effort, keep-last 1, how rclcpp/rclpy subscribe to /clock) and
-    ``QoS.TF`` (reliable, volatile, keep-last 100: tf2_ros' /tf broadcaster).
+    ``QoS.CLOCK_SUB`` (best effort, keep-last 1, how rclcpp/rclpy subscribe to /clock),
+    ``QoS.TF`` (reliable, volatile, keep-last 100: tf2_ros' /tf broadcaster) and ``QoS.LATEST``
+    (best effort, volatile, keep-last 1: a control loop's reader of a periodic stream).
     """
     reliability: str = RELIABLE
     durability: str = VOLATILE
@@ -115,7 +116,13 @@ QoS.STREAM = QoS(RELIABLE, VOLATILE, KEEP_LAST, 10)
 QoS.COMMAND = QoS(RELIABLE, VOLATILE, KEEP_LAST, 1)
 QoS.SENSOR_DATA = QoS(BEST_EFFORT, VOLATILE, KEEP_LAST, 5)
 QoS.CLOCK = QoS(RELIABLE, VOLATILE, KEEP_LAST, 1)
-QoS.CLOCK_SUB = QoS(BEST_EFFORT, VOLATILE, KEEP_LAST, 1)
+#: A control loop's reader of a periodic stream (joint states, effort commands): the newest sample
+#: only, best effort, so a lost datagram costs one cycle. A reliable reader waits for the repair
+#: instead and holds every later sample back meanwhile: ~100 ms (Cyclone DDS's heartbeat) of
+#: missed cycles after one datagram lost (measured: bench_servo_loop in a lossy namespace,
+#: doc/servo_nodes.md). Matches reliable and best-effort writers alike.
+QoS.LATEST = QoS(BEST_EFFORT, VOLATILE, KEEP_LAST, 1)
+QoS.CLOCK_SUB = QoS.LATEST
 #: /tf as tf2_ros' TransformBroadcaster offers it (DynamicBroadcasterQoS: reliable, volatile, keep-last 100)
 QoS.TF = QoS(RELIABLE, VOLATILE, KEEP_LAST, 100)
 
