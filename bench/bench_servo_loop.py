@@ -325,7 +325,8 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     if mode in ('rt', 'rt_pinned', 'rt_softirq'):
         env.update(RT_ENV)
     env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
-    env['CYCLONEDDS_URI'] = LOOPBACK_URI      # both backends on loopback (the dds default; rmw reads it too)
+    # both backends on loopback (the dds default; rmw reads it too), or --dds-config
+    env['CYCLONEDDS_URI'] = 'file://' + str(args.dds_config.resolve()) if args.dds_config else LOOPBACK_URI
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
     out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_')
     lat_file = os.path.join(out_dir, 'latency.npz')
@@ -646,6 +647,8 @@ def main() -> int:
     parser.add_argument('--load-churn', action='store_true',
                         help='a controlled load of process churn: pytest of ' + ', '.join(CHURN_TESTS) + ' again and '
                         'again for the whole bench (they start and stop node processes all the time)')
+    parser.add_argument('--dds-config', type=Path, metavar='FILE.xml',
+                        help='the Cyclone DDS configuration of both nodes (default: config/cyclonedds_loopback.xml)')
     parser.add_argument('--save-runs', type=Path, metavar='FILE.npz',
                         help="keep every run's figures (written atomically), for --from-runs")
     parser.add_argument('--from-runs', type=Path, nargs='+', metavar='FILE.npz',
@@ -687,6 +690,8 @@ def main() -> int:
         print('(rclpy does not import here: dds columns only; run through tools/with_ros2.sh for the rclpy columns)')
     if args.save_runs and args.breakdown:
         parser.error('--save-runs keeps the loop runs, not the --breakdown profiles')
+    if args.dds_config and not args.dds_config.is_file():
+        parser.error(f'--dds-config {args.dds_config}: no such file')
     if args.save_runs and not args.save_runs.resolve().parent.is_dir():
         parser.error(f'--save-runs {args.save_runs}: its folder does not exist')
     started = time.monotonic()

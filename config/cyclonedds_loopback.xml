@@ -24,5 +24,13 @@
         <Peer address="127.0.0.1"/>
       </Peers>
     </Discovery>
+    <!-- fast repair of a lost sample for reliable readers (a ros2_control controller reading the servo's
+         commands): heartbeats every 10 ms (Cyclone: 100 ms), NACKs answered after 2 ms, as in the
+         multi-host configs. One datagram lost on loopback otherwise held a reliable 1 kHz stream
+         back ~100 ms (doc/servo_nodes.md, session 7). -->
+    <Internal>
+      <HeartbeatInterval min="2 ms" minsched="5 ms" max="100 ms">10 ms</HeartbeatInterval>
+      <NackDelay>2 ms</NackDelay>
+    </Internal>
   </Domain>
 </CycloneDDS>

@@ -414,19 +414,29 @@ def longest_stall(missed_stamps_ns) -> int:
     return int(np.diff(np.append(starts, stamps.size)).max())
 
 
-def test_servo_loop_on_a_lossy_loopback_loses_single_cycles_not_a_repair_time(lab, tmp_path):
+@pytest.mark.parametrize('config', ['shipped', 'slow_repair'])
+def test_servo_loop_on_a_lossy_loopback_loses_single_cycles_not_a_repair_time(lab, tmp_path, config):
     """The closed loop of bench/bench_servo_loop.py (torque_arm_sim + cartesian_stiffness_servo, 1 kHz,
     the package's default loopback Cyclone config) on one host whose ``lo`` drops 1 % of the UDP
     datagrams (joint states, commands, discovery). Both nodes read their 1 kHz stream best effort,
     the newest sample only (QoS.LATEST), so a lost datagram costs the loop a cycle or a few. With
     reliable readers one loss held every later sample back until Cyclone's heartbeat-driven repair
     (100 ms with this config): stalls of ~100 missed cycles in a row, several per 10 s (session 7,
-    doc/servo_nodes.md; on a quiet loopback without nftables, ~1 run of 30 s in 24)."""
+    doc/servo_nodes.md; on a quiet loopback without nftables, ~1 run of 30 s in 24). ``shipped``: the
+    default config, whose 10 ms heartbeat also bounds a reliable reader's wait; ``slow_repair``: the
+    same without that block (Cyclone's own 100 ms, as a user's config may have): the best-effort
+    readers alone must keep the stalls short."""
     runs = tmp_path / 'runs.npz'
+    shipped = REPO / 'config' / 'cyclonedds_loopback.xml'
+    dds_config = tmp_path / 'cyclonedds_slow_repair.xml'
+    text = shipped.read_text()
+    dds_config.write_text(re.sub(r'<Internal>.*?</Internal>', '', text, flags=re.S) if config == 'slow_repair' else text)
+    assert config == 'shipped' or 'HeartbeatInterval' not in dds_config.read_text()
     lab._nft('robot', 'add rule inet vsa input iifname lo meta l4proto udp numgen random mod 100 < 1 counter drop')
     try:
         res = lab.run('robot', [PY, str(REPO / 'bench' / 'bench_servo_loop.py'), '--modes', 'normal', '--transports',
                                 'dds', '--partners', 'servo', '--rounds', '1', '--seconds', '10', '--save-runs', str(runs),
+                                '--dds-config', str(dds_config),
                                 '--plot', str(tmp_path / 'latency.png')], lab.env('robot', config='loopback'), timeout=300)
         dropped = [int(n) for n in re.findall(r'counter packets (\d+)', lab.counters('robot'))]
     finally:
