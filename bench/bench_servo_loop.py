@@ -431,6 +431,16 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     return raw
 
 
+def stall_sizes(missed_stamps_ns) -> list:
+    """Missed cycles per stall of one run, in time order: misses within 1.5 periods (1.5 ms) of each
+    other belong to one stall (a stall of d ms ~ d misses)."""
+    stamps = np.sort(np.asarray(missed_stamps_ns, dtype=np.int64))
+    if not stamps.size:
+        return []
+    starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
+    return np.diff(np.append(starts, stamps.size)).tolist()
+
+
 def pooled(runs: list) -> dict:
     """Figures of several runs of one configuration: counts summed, latency samples pooled."""
     total = lambda key: sum(int(r[key]) for r in runs)   # noqa: E731
@@ -439,28 +449,17 @@ def pooled(runs: list) -> dict:
     if lat_ms.size == 0 or checked == 0:
         raise SystemExit('no commands were measured')
     p50, p99, pmax = np.percentile(lat_ms, [50, 99, 100])
-    sizes = []
-    for r in runs:
-        stamps = np.sort(r['missed_stamps_ns'])
-        if stamps.size:   # misses within 1.5 periods of each other belong to one stall (d ms ~ d misses)
-            starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
-            sizes.extend(np.diff(np.append(starts, stamps.size)).tolist())
-    sizes.sort(reverse=True)
+    sizes = sorted((n for r in runs for n in stall_sizes(r['missed_stamps_ns'])), reverse=True)
     per_run = ' '.join(f'{100.0 * int(r["missed"]) / max(int(r["checked"]), 1):.2f}' for r in runs)
-    cpu = [r['cpu_us'] for r in runs if 'cpu_us' in r]
-    sim_cpu = [r['sim_cpu_us'] for r in runs if 'sim_cpu_us' in r]
-    wakeups = [r['wakeups'] for r in runs if 'wakeups' in r]
-    sim_wakeups = [r['sim_wakeups'] for r in runs if 'sim_wakeups' in r]
-    k_runs = [r['ksoftirqd_runs'] for r in runs if 'ksoftirqd_runs' in r]
-    k_us = [r['ksoftirqd_us'] for r in runs if 'ksoftirqd_us' in r]
+
+    def mean(key: str) -> float:          # (a figure older saved runs lack: nan)
+        values = [float(r[key]) for r in runs if key in r]
+        return float(np.mean(values)) if values else float('nan')
     drops = [float(r['udp_drops']) for r in runs if 'udp_drops' in r]
     return {'udp_drops': float(np.sum(drops)) if drops else float('nan'),
-            'ksoftirqd_runs': float(np.mean(k_runs)) if k_runs else float('nan'),
-            'ksoftirqd_us': float(np.mean(k_us)) if k_us else float('nan'),
-            'cpu_us': float(np.mean(cpu)) if cpu else float('nan'),
-            'wakeups': float(np.mean(wakeups)) if wakeups else float('nan'),
-            'sim_wakeups': float(np.mean(sim_wakeups)) if sim_wakeups else float('nan'),
-            'sim_cpu_us': float(np.mean(sim_cpu)) if sim_cpu else float('nan'), 'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
+            'ksoftirqd_runs': mean('ksoftirqd_runs'), 'ksoftirqd_us': mean('ksoftirqd_us'), 'cpu_us': mean('cpu_us'),
+            'wakeups': mean('wakeups'), 'sim_wakeups': mean('sim_wakeups'), 'sim_cpu_us': mean('sim_cpu_us'),
+            'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
             'missed': 100.0 * total('missed') / checked, 'per_run': per_run,
             'late_answers': 100.0 * np.count_nonzero(lat_ms > 1.0) / checked,
             'never': 100.0 * max(checked - lat_ms.size, 0) / checked,

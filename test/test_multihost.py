@@ -23,6 +23,7 @@ from proc_util import fresh_domain
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'tools'))
+sys.path.insert(0, str(REPO / 'bench'))
 from netns_lab import Lab, lab_unavailable  # noqa: E402
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -405,15 +406,6 @@ for line in sockets.splitlines():
     assert sorted(s.rsplit(':', 1)[0] for s in sockets) == ['0.0.0.0', '0.0.0.0', '127.0.0.1'], sockets
 
 
-def longest_stall(missed_stamps_ns) -> int:
-    """The most missed cycles in a row (misses < 1.5 periods of 1 ms apart belong to one stall)."""
-    stamps = np.sort(np.asarray(missed_stamps_ns, dtype=np.int64))
-    if stamps.size == 0:
-        return 0
-    starts = np.flatnonzero(np.diff(stamps, prepend=stamps[0] - 10**9) > 1_500_000)
-    return int(np.diff(np.append(starts, stamps.size)).max())
-
-
 @pytest.mark.parametrize('config', ['shipped', 'slow_repair'])
 def test_servo_loop_on_a_lossy_loopback_loses_single_cycles_not_a_repair_time(lab, tmp_path, config):
     """The closed loop of bench/bench_servo_loop.py (torque_arm_sim + cartesian_stiffness_servo, 1 kHz,
@@ -443,10 +435,12 @@ def test_servo_loop_on_a_lossy_loopback_loses_single_cycles_not_a_repair_time(la
         lab.restore('robot')
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert sum(dropped) > 100, dropped                          # the loss was there
-    with np.load(runs) as archive:
-        checked, missed, stamps = int(archive['0/checked']), int(archive['0/missed']), archive['0/missed_stamps_ns']
-    print(f'{checked} cycles, {missed} missed ({100 * missed / checked:.2f} %), longest stall '
-          f'{longest_stall(stamps)} cycles, datagrams dropped {dropped}')
+    import bench_servo_loop                                     # (bench/: its stall grouping and saved runs)
+    (run,), = bench_servo_loop.load_runs([runs])[0].values()
+    checked, missed = int(run['checked']), int(run['missed'])
+    longest = max(bench_servo_loop.stall_sizes(run['missed_stamps_ns']), default=0)
+    print(f'{checked} cycles, {missed} missed ({100 * missed / checked:.2f} %), longest stall {longest} cycles, '
+          f'datagrams dropped {dropped}')
     assert checked > 8000
-    assert longest_stall(stamps) < 30, longest_stall(stamps)    # never a repair time (~100 ms) in a row
+    assert longest < 30, longest                                # never a repair time (~100 ms) in a row
     assert missed / checked < 0.1                                 # (~2 % of the cycles lose one of two hops)
