@@ -26,7 +26,6 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from vsa_cubebot_control.arm_setup import load_arm  # noqa: E402
 from vsa_cubebot_control.nodes._effort_commands import command_dimension, command_label  # noqa: E402
 from vsa_cubebot_control.nodes._realtime import freeze_startup_objects  # noqa: E402
-from vsa_cubebot_control.nodes.cartesian_stiffness_servo import LATEST  # noqa: E402
 from vsa_cubebot_control.transport import QoS, Transport, run_node  # noqa: E402
 from vsa_cubebot_control.transport.fixed_cdr import decode_joint_state_arrays  # noqa: E402
 from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState, MultiArrayLayout  # noqa: E402
@@ -50,7 +49,7 @@ class LoopEchoNode:
                                       data=np.asarray(gravity, dtype=float).tolist())
         self.pub = transport.create_publisher(Float64MultiArray, '/effort_controller/commands', QoS.COMMAND)
         # the servo's own receive path: the joint state read straight into arrays
-        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, LATEST,
+        transport.create_subscription(JointState, '/joint_states', self._on_joint_state, QoS.LATEST,
                                       decode=decode_joint_state_arrays)
         freeze_startup_objects()
 

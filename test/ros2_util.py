@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from proc_util import REPO, fresh_domain, make_env, stop_together  # noqa: F401  (fresh_domain: re-exported)
+from proc_util import REPO, fresh_domain, make_env, stop_together
 
 LOOPBACK_URI = 'file://' + str(REPO / 'config' / 'cyclonedds_loopback.xml')
 

@@ -73,9 +73,6 @@ from ._stamps import stamp_ns
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
-#: Joint-state reader QoS: the newest state, best effort (QoS.LATEST; matches any stream writer).
-LATEST = QoS.LATEST
-
 #: The commanded wrench while not servoing (N, Nm).
 _NO_WRENCH = (0.0,) * 6
 
@@ -161,7 +158,7 @@ class CartesianStiffnessServoNode:
         self.diag_pub = transport.create_publisher(DiagnosticArray, DIAGNOSTICS, QoS.STREAM)
         # reader depth 1: a backlog of joint states is skipped, the servo always uses the newest
         # (read straight into arrays: fixed_cdr's plain-layout decoder, no message objects per cycle)
-        transport.create_subscription(JointState, JOINT_STATES, self._on_joint_state_arrays, LATEST,
+        transport.create_subscription(JointState, JOINT_STATES, self._on_joint_state_arrays, QoS.LATEST,
                                       decode=decode_joint_state_arrays)
         transport.create_subscription(PoseStamped, '~/target_pose', self._on_target, QoS.COMMAND)
         transport.create_subscription(Float64MultiArray, '~/target_stiffness', self._on_stiffness, QoS.COMMAND)
