@@ -134,11 +134,13 @@ def test_fast_path_is_the_default_and_reference_is_plain():
     assert ref._servo.__func__ is CartesianStiffnessServo._servo and not ref.kin.fast
 
 
-def test_compiled_kernel_is_built():
-    """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_KERNEL=python opts out."""
-    if kernel_module.requested() == 'python':
-        pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
+def test_compiled_kernel_is_built(monkeypatch):
+    """make setup / colcon build the C kernel; only an explicit VSA_CUBEBOT_KERNEL=python opts out of
+    building it (a kernel that is built is checked all the same)."""
+    if kernel_module.requested() == 'python' and not kernel_module.available():
+        pytest.skip(f'{kernel_module.ENV_VAR}=python and the kernel not built: the pure-Python cycle is asked for')
     assert kernel_module.available(), kernel_module.IMPORT_ERROR
+    monkeypatch.delenv(kernel_module.ENV_VAR, raising=False)   # the default
     assert CartesianStiffnessServo(ARMS['k1607'].robot).kernel == 'compiled'
 
 

@@ -25,8 +25,11 @@ from vsa_cubebot_control.servo.servo import CartesianStiffnessServo
 
 #: a compiled-kernel test skips only where VSA_CUBEBOT_KERNEL=python asks for the Python cycle; a kernel
 #: that is not built fails it (make setup and colcon build it), as test_servo_fast_path does
-PYTHON_ASKED = kernel_module.requested() == 'python'
-COMPILED = pytest.mark.skipif(PYTHON_ASKED, reason=f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
+#: VSA_CUBEBOT_KERNEL=python on a machine without the built kernel: the compiled cases cannot run
+#: (with the kernel built they run all the same: they ask for it by name)
+PYTHON_ONLY = kernel_module.requested() == 'python' and not kernel_module.available()
+COMPILED = pytest.mark.skipif(PYTHON_ONLY, reason=f'{kernel_module.ENV_VAR}=python and the kernel not built: '
+                              'the pure-Python cycle is asked for')
 PATHS = ((True, 'compiled'), (True, 'python'), (False, 'auto'))
 
 
@@ -108,8 +111,8 @@ def test_q_d_moves_continuously_along_a_filtered_target(arm):
 @pytest.mark.parametrize('arm', sorted(ARMS))
 def test_a_fresh_far_target_is_solved_from_the_joint_state(arm, kernel):
     if kernel == 'compiled':
-        if PYTHON_ASKED:
-            pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python cycle is asked for')
+        if PYTHON_ONLY:
+            pytest.skip(f'{kernel_module.ENV_VAR}=python and the kernel not built: the pure-Python cycle is asked for')
         assert kernel_module.available(), kernel_module.IMPORT_ERROR
     setup = ARMS[arm]
     q = setup.configurations['figure3']
