@@ -60,6 +60,15 @@ def _tolerance(ref, q, qdot):
     return 1e-12 * np.abs(ref.tau).max() + 1e-11 * t0
 
 
+#: rad: a rotation error this close to pi may take the Python path (the kernel's own bound is about 3.5e-3)
+NEAR_PI_MARGIN = 0.02
+
+
+def _angle(R):
+    """rad: the rotation angle of R."""
+    return math.acos(min(1.0, max(-1.0, (np.trace(R) - 1.0) / 2.0)))
+
+
 def _same_status(a, b):
     for name in ('mode', 'reason', 'blending', 'error_clamped', 'null_space_dropped'):
         assert getattr(a.status, name) == getattr(b.status, name), name
@@ -114,8 +123,13 @@ def test_features_fast_paths_equal_reference(kernel, arm, law, seed):
         assert np.abs(taus[0] - taus[1]).max() <= _tolerance(ref, qk, qdot), (k, taus[0] - taus[1])
         _same_status(fast, ref)
         sm = ref.status.self_motion
-        # (an unhealthy elbow parameterisation is a Python-path cycle: it words the reason)
-        servo_cycles += ref.status.mode == 'servo' and not (ref.law.needs_elbow and sm is not None and not sm.ok)
+        # Python-path cycles: an unhealthy elbow parameterisation (it words the reason), and a rotation error
+        # near pi (the kernel's log3 leaves Pinocchio's singular branch, pi - angle < ~3.5 mrad, to Python;
+        # counted with a margin, since the target filter moves R_d within the cycle). The joint jumps into
+        # the limit margin every fourth cycle can turn the tool by that much.
+        near_pi = ref.R_d is not None and math.pi - _angle(ref.kin.R.T @ ref.R_d) < NEAR_PI_MARGIN
+        servo_cycles += (ref.status.mode == 'servo' and not near_pi
+                         and not (ref.law.needs_elbow and sm is not None and not sm.ok))
         if ref.p_d is not None:
             assert _close(fast.p_d, ref.p_d) and _close(fast.R_d, ref.R_d), k
         assert _close(fast.gains.Kp, ref.gains.Kp), k
@@ -124,7 +138,8 @@ def test_features_fast_paths_equal_reference(kernel, arm, law, seed):
         assert fast.null_space_drops == ref.null_space_drops
     if kernel == 'compiled' and 'joint_stiffness' not in (law, other):
         # the ordinary cycles ran compiled with the features on; the Python path took the first cycle,
-        # the first after the switch (elbow target) and the fallback's neighbours at most
+        # the first after the switch (elbow target) and the fallback's neighbours at most, besides the
+        # near-pi and unhealthy-elbow cycles not counted above
         assert fast._compiled.cycles >= servo_cycles - 3, (fast._compiled.cycles, servo_cycles)
 
 
