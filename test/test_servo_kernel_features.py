@@ -247,3 +247,73 @@ def test_no_per_cycle_feature_gate_every_feature_runs_compiled(arm):
         assert s.status.mode == 'servo' and s.status.joint_limits.any()
     assert s._compiled.cycles == 200
     assert s.command_filter.p_c is not None               # still in transition: filtered in C
+
+
+#: setters called between steady cycles, each with random valid values (rng, n) -> (method, args)
+_LANE_SETTERS = {
+    'set_stiffness': lambda rng, n: (np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)]),),
+    'set_joint_damping': lambda rng, n: (rng.uniform(0, 600, n),),
+    'set_damping_ratio': lambda rng, n: (rng.uniform(0.2, 2.0),),
+    'set_cartesian_damping': lambda rng, n: (np.diag(rng.uniform(10, 300, 6)),),
+    'set_joint_space_damping': lambda rng, n: (rng.uniform(1, 40),),
+    'set_torque_limit': lambda rng, n: (rng.uniform(20, 400, n),),
+    'set_torque_rate_limit': lambda rng, n: (rng.uniform(2000, 50000, n),),
+    'set_max_cartesian_error': lambda rng, n: (rng.uniform(0.001, 0.3), rng.uniform(0.005, 1.0)),
+    'set_error_frame': lambda rng, n: ('tool' if rng.random() < 0.5 else 'world',),
+    'set_tool': lambda rng, n: (np.r_[rng.uniform(-0.1, 0.1, 3), rng.uniform(-1, 1, 3)],),
+    'set_reference': lambda rng, n: (np.r_[rng.uniform(-0.2, 0.2, 3), rng.uniform(-1, 1, 3)],),
+    'set_effort_cap': lambda rng, n: (bool(rng.random() < 0.5),),
+    'set_stale_timeout': lambda rng, n: (rng.uniform(0.5, 2.0),),
+}
+
+
+@COMPILED
+@pytest.mark.parametrize('arm', sorted(ARMS))
+@pytest.mark.parametrize('law', ['jacobian_transpose', 'operational_space', 'cartesian_damping', 'joint_stiffness'])
+def test_steady_lane_follows_every_setter(arm, law):
+    """The compiled steady lane (kernel.CompiledCycle.lane_step: the last plain cycle's C-call arguments
+    reused) against the reference over 300 cycles, with a random setter call every 7th cycle, a new
+    target and a NaN state now and then: the torques agree to 1e-12 in every cycle, the lane runs most
+    cycles, and never the cycle right after a setter (which re-arms it from what is current)."""
+    setup = ARMS[arm]
+    n = setup.robot.nv
+    rng = np.random.default_rng(17)
+    fast, ref = (_configure(np.random.default_rng(5), setup, law, f, 'compiled' if f else 'python')
+                 for f in (True, False))
+    for s in (fast, ref):                 # the filters off: every target applies at once (plain cycles)
+        s.set_target_filter(time_constant=0.0, velocity_limit=math.inf, angular_velocity_limit=math.inf)
+        s.set_stiffness_filter(time_constant=0.0, rate_limit=math.inf, rotational_rate_limit=math.inf)
+    q0 = setup.configurations['figure3']
+    kin = Kinematics(setup.robot)
+    kin.update(q0)
+    for s in (fast, ref):
+        s.set_target(kin.p + 0.02, kin.R)
+    names = sorted(_LANE_SETTERS)
+    t, after_setter, lane_before = 0.0, False, 0
+    for k in range(300):
+        q = q0 + 0.05 * np.sin(0.01 * k + np.arange(n))
+        qdot = 0.2 * np.cos(0.01 * k + np.arange(n))
+        if k % 53 == 40:
+            qdot[k % n] = math.nan                           # a fallback cycle (the Python path)
+        if k % 7 == 3:
+            name = names[rng.integers(len(names))]
+            args = _LANE_SETTERS[name](rng, n)
+            for s in (fast, ref):
+                getattr(s, name)(*args)
+            after_setter = True
+        if k % 61 == 30:
+            kin.update(q)
+            target = (kin.p + rng.uniform(-0.03, 0.03, 3), kin.R @ transform(rpy=rng.uniform(-0.2, 0.2, 3))[:3, :3])
+            for s in (fast, ref):
+                s.set_target(*target)
+            after_setter = True
+        t += 0.001
+        taus = [s.step(q, qdot, t) for s in (fast, ref)]
+        assert np.abs(taus[0] - taus[1]).max() <= 1e-12 * max(np.abs(taus[1]).max(), 1e-300), (k, taus[0] - taus[1])
+        _same_status(fast, ref)
+        lane_now = fast._compiled.lane_cycles
+        if after_setter:
+            assert lane_now == lane_before, f'cycle {k}: the lane ran right after a setter'
+            after_setter = False
+        lane_before = lane_now
+    assert fast._compiled.lane_cycles > 150, fast._compiled.lane_cycles    # (most cycles)

@@ -143,7 +143,7 @@ class CartesianStiffnessServoNode:
         self.saturated_cycles = 0
         self._last_problem = ''
         self._mode = 'waiting'
-        self._cycle_us_max = 0.0
+        self._cycle_s_max = 0.0           # the longest cycle so far (s; diagnostics say max_cycle_us)
         self._msg = Float64MultiArray(layout=MultiArrayLayout(dim=[command_dimension(n, 0)]), data=[0.0] * n)
         self._cmd_dim = self._msg.layout.dim[0]   # its label names each command's source stamp
         self._cycle_t0 = 0.0
@@ -280,19 +280,22 @@ class CartesianStiffnessServoNode:
                 self._bad_input('joint state', InputError('joint_states.header.stamp', f'{(now_ns - ns) * 1e-9:.3f} s '
                                                           'old', f'at most stale_timeout = {self._stale_timeout:g} s'))
                 return
+        else:
+            ns = now_ns
         try:
             self._q, self._qdot = self.mapper.map(names, position, velocity)
         except InputError as exc:
             self._bad_input('joint state', exc)
             return
-        self._state_stamp_ns = ns if ns else now_ns
-        self._state_time = self._state_stamp_ns * 1e-9
-        self._received_time = now_ns * 1e-9
+        self._state_stamp_ns = ns
+        self._state_time = ns * 1e-9
+        # the arrival time is this cycle's time too (one clock read: the cycle starts now)
+        self._received_time = now = now_ns * 1e-9
         if self.trigger != 'joint_state':
             self._last_state_mono = time.monotonic()
             return
         # the command first: what does not change it (the watchdog's clock and timer) comes after the write
-        commanded = self._command()
+        commanded = self._command(now)
         self._last_state_mono = time.monotonic()
         self._watchdog.reset()
         if commanded:
@@ -340,12 +343,14 @@ class CartesianStiffnessServoNode:
         if self._command():
             self._after_command()
 
-    def _command(self) -> bool:
-        """The critical path of a cycle: step the servo, write the command; True if one went out."""
+    def _command(self, now: Optional[float] = None) -> bool:
+        """The critical path of a cycle at time ``now`` (s; default the clock's): step the servo, write the
+        command; True if one went out."""
         if not self._commanding:                  # unconfigured / finalized: no torque command at all
             return False
         self._cycle_t0 = time.perf_counter()
-        now = self.t.now()
+        if now is None:
+            now = self.t.now()
         with self._lock:
             tau = self.servo.step(self._q, self._qdot, now, self._state_time, self._received_time)
         data = tau.tolist()
@@ -359,20 +364,33 @@ class CartesianStiffnessServoNode:
 
     def _after_command(self) -> None:
         """A cycle's bookkeeping, after its command is out: counters, mode changes, feedback, diagnostics."""
-        with self._lock:
-            status = self.servo.status
-            mode, reason = status.mode, status.reason
-            flags = status.saturated              # (in most cycles the core's shared all-False no_flags)
-            clamped, saturated = status.error_clamped, flags is not self.servo.no_flags and bool(flags.any())
+        status = self.servo.status                # (read without the lock: only this thread steps the servo)
+        mode = status.mode
         self.cycles += 1
-        self.clamped_cycles += clamped
-        self.saturated_cycles += saturated
+        if status.error_clamped:
+            self.clamped_cycles += 1
+        flags = status.saturated                  # (in most cycles the core's shared all-False no_flags)
+        if flags is not self.servo.no_flags and flags.any():
+            self.saturated_cycles += 1
+        if mode != 'servo' or mode != self._mode or self._autostart_pending:
+            self._unusual_cycle(mode, status)
+        if self.cycles % self.publish_divider == 0:
+            self._publish_feedback(mode == 'servo')
+        if self._diagnostics_due:
+            self.publish_diagnostics()
+        dt = time.perf_counter() - self._cycle_t0
+        if dt > self._cycle_s_max:
+            self._cycle_s_max = dt
+
+    def _unusual_cycle(self, mode: str, status) -> None:
+        """The bookkeeping of a cycle that is not an ordinary servo cycle like the last one: a fallback or
+        held cycle, a mode change, autostart's first accepted joint state."""
         if mode == 'fallback':
             self.fallback_cycles += 1
         if mode != self._mode:
             self._mode = mode
             if mode == 'fallback':
-                self.t.logger.warning(f'fallback to gravity compensation + joint damping: {reason}',
+                self.t.logger.warning(f'fallback to gravity compensation + joint damping: {status.reason}',
                                       throttle_duration_sec=1.0)
             elif mode == 'inactive':
                 self.t.logger.info('inactive: holding with gravity compensation + joint damping',
@@ -383,24 +401,22 @@ class CartesianStiffnessServoNode:
         if self._autostart_pending and mode == 'inactive' and self.lifecycle.state == INACTIVE:
             self._autostart_pending = False       # the first joint state the servo accepted: activate
             self.lifecycle.trigger('activate')
-        if self.cycles % self.publish_divider == 0:
-            self._publish_feedback(mode == 'servo')
-        if self._diagnostics_due:
-            self.publish_diagnostics()
-        self._cycle_us_max = max(self._cycle_us_max, (time.perf_counter() - self._cycle_t0) * 1e6)
 
     def _publish_feedback(self, servoing: bool) -> None:
         """~/current_pose and ~/commanded_wrench (stamped with the joint state's stamp), written as
-        fixed_cdr's bytes of the PoseStamped and WrenchStamped without building the messages."""
+        fixed_cdr's bytes of the PoseStamped and WrenchStamped without building the messages; each only
+        while a reader is matched (both are volatile: a reader that matches later misses nothing)."""
         sec, nanosec = divmod(self._state_stamp_ns, 1_000_000_000)
-        p, R = self.servo.current_pose()
-        qx, qy, qz, qw = quaternion_xyzw(R)         # (= servo.quaternion('xyzw'), without its arrays)
-        x, y, z = p.tolist()
-        self.pose_pub.publish_serialized(stamped_doubles_bytes(sec, nanosec, self.reference_frame,
-                                                               (x, y, z, qx, qy, qz, qw)))
-        frame = self.reference_frame if self.servo.error_frame == 'world' else self.tool_frame
-        self.wrench_pub.publish_serialized(stamped_doubles_bytes(
-            sec, nanosec, frame, self.servo.wrench.tolist() if servoing else _NO_WRENCH))
+        if self.pose_pub.get_subscription_count():
+            p, R = self.servo.current_pose()
+            qx, qy, qz, qw = quaternion_xyzw(R)     # (= servo.quaternion('xyzw'), without its arrays)
+            x, y, z = p.tolist()
+            self.pose_pub.publish_serialized(stamped_doubles_bytes(sec, nanosec, self.reference_frame,
+                                                                   (x, y, z, qx, qy, qz, qw)))
+        if self.wrench_pub.get_subscription_count():
+            frame = self.reference_frame if self.servo.error_frame == 'world' else self.tool_frame
+            self.wrench_pub.publish_serialized(stamped_doubles_bytes(
+                sec, nanosec, frame, self.servo.wrench.tolist() if servoing else _NO_WRENCH))
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticStatus: mode (servo / fallback / waiting), reason, counters."""
@@ -434,7 +450,7 @@ class CartesianStiffnessServoNode:
                   ('bad_messages', self.bad_messages), ('future_stamps', self.future_stamps),
                   ('old_stamps', self.old_stamps), ('malformed_samples', self.t.malformed_samples),
                   ('last_problem', self._last_problem),
-                  ('max_cycle_us', f'{self._cycle_us_max:.0f}'), ('trigger', self.trigger)]
+                  ('max_cycle_us', f'{self._cycle_s_max * 1e6:.0f}'), ('trigger', self.trigger)]
         self.diag_pub.publish(single_status_array(self.t.now_msg(), self.t.fully_qualified_name.lstrip('/'),
                                                level, message, values, hardware_id=self.servo.robot.name))
 

@@ -20,6 +20,15 @@ step (``pose_step``, the C of ``CommandFilter.peek_pose``), then its IK from the
 (``servo.target_ik``, the C loop ``ik_solve``), then the cycle with that q_d; the step is
 committed only if the cycle ran.
 
+The steady lane (:meth:`CompiledCycle.lane_step`): a plain cycle (no filter transition, null space,
+joint-limit avoidance, law (11) or elbow law, no blend) keeps the C call's arguments, and while the
+servo's ``lane_generation`` is unchanged the next cycles pass only (q, qdot, t) through a short
+check. Every servo setter (``set_*``, hold, activate, deactivate) and every cycle that is not a
+lane cycle moves the generation on, so that the next lane cycle is armed by a full cycle with what
+is current. The same C call, the same numbers; what it saves is the Python glue that reads ~40
+attributes each cycle, the largest part of a cycle's cost with cold caches (between two 1 kHz
+joint states the other processes evict them).
+
 Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
 no elbow target yet), a new unfiltered IK target (law 2), an IK that does not converge, a
 non-finite, non-physical or stale state, a rotation error near pi, an unhealthy elbow
@@ -162,6 +171,9 @@ class CompiledCycle:
         self._shape = (n,)
         self._bits = [1 << i for i in range(n)]
         self.cycles = 0                         # cycles the kernel computed (the others: the Python path)
+        self.lane_cycles = 0                    # of those, through lane_step
+        self.lane_generation = -1               # the servo's lane_generation the lane was armed at (-1: none)
+        self._lane_code, self._lane_pin, self._lane_args = 0, 0, ()
 
     @staticmethod
     def applicable(servo, friction_terms) -> bool:
@@ -255,13 +267,22 @@ class CompiledCycle:
         blend = s._switch_pending or s._blend_offset is not None
         g, lim, kin = s.gains, s.limits, s.kin
         target = s.elbow_target
-        r = self._k.cycle(code, q, qdot, t, g.Kp, g.kv, g.operational_damping, g.cartesian_damping, lim.torque,
-                          lim.torque_rate, lim.max_translation_error, lim.max_rotation_error, p_d, R_d,
-                          s.error_frame == 'tool', kin._plain, kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max,
-                          g.self_motion_stiffness, g.self_motion_damping, g.joint_space_damping, g.zeta,
-                          0.0 if target is None else target, q_d, B_in, self._B, recompute, not blend, features, fk)
+        rest = (g.Kp, g.kv, g.operational_damping, g.cartesian_damping, lim.torque, lim.torque_rate,
+                lim.max_translation_error, lim.max_rotation_error, p_d, R_d, s.error_frame == 'tool', kin._plain,
+                kin._pre, kin.robot.tool, s._q_lo, s._q_hi, s._v_max, g.self_motion_stiffness,
+                g.self_motion_damping, g.joint_space_damping, g.zeta, 0.0 if target is None else target, q_d, B_in,
+                self._B, recompute, not blend, features, fk)
+        r = self._k.cycle(code, q, qdot, t, *rest)
         if r.__class__ is int:
             return None
+        # a plain cycle: the next ones may go through lane_step with these arguments (see the module doc)
+        if (features is None and code != 11 and not blend and not (law.needs_elbow and s.elbow is not None)
+                and p_d is s.p_d and not ns.active and not jl.active):
+            self._lane_code, self._lane_args = code, rest
+            self._lane_pin = 2 if (law.needs_inertia or law.needs_nle) else 0 if fk else 1
+            self.lane_generation = s.lane_generation
+        else:
+            self.lane_generation = -1
         clamped, sat, rate, jl_mask, flags = r
         f.last_cycle_time = t                   # (CommandFilter.elapsed: the cycle ran)
         if p_d is not s.p_d:                    # law (2)'s target step (above): commit it with its q_d
@@ -314,6 +335,40 @@ class CompiledCycle:
         s._last_raw = self._last_raw
         s._last_t = t
         s.tau = self._tau
+        return self._tau.copy()
+
+    def lane_step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
+        """The armed plain cycle again with this (q rad, qdot rad/s, t s): the command, or None (the caller
+        runs :meth:`step`'s path). Only while ``lane_generation`` equals the servo's (servo.step checks)."""
+        f8 = _F8
+        if (q.__class__ is not np.ndarray or qdot.__class__ is not np.ndarray or q.shape != self._shape
+                or qdot.shape != self._shape or (q.dtype is not f8 and q.dtype != f8)
+                or (qdot.dtype is not f8 and qdot.dtype != f8)):
+            return None
+        s = self.servo
+        if received_time is not None and not (t - received_time <= s.stale_timeout):
+            return None
+        if state_time is not None and not (-s.max_future_stamp <= t - state_time <= s.stale_timeout):
+            return None
+        mode = self._lane_pin
+        if mode == 2:
+            pin.computeAllTerms(self._model, self._data, q, qdot)
+        elif mode == 1:
+            pin.computeJointJacobians(self._model, self._data, q)
+        r = self._k.cycle(self._lane_code, q, qdot, t, *self._lane_args)
+        if r.__class__ is int:
+            return None
+        clamped, sat, rate, _, _ = r
+        s.command_filter.last_cycle_time = t
+        st = s.status
+        st.time = t
+        st.error_clamped = bool(clamped)
+        if sat or rate or st.saturated is not s.no_flags or st.rate_limited is not s.no_flags:
+            st.saturated = self._flags(sat) if sat else s.no_flags
+            st.rate_limited = self._flags(rate) if rate else s.no_flags
+        s._last_t = t
+        self.cycles += 1
+        self.lane_cycles += 1
         return self._tau.copy()
 
     def _limit(self, raw: np.ndarray, t: float) -> np.ndarray:

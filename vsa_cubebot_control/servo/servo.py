@@ -10,6 +10,7 @@ gravity compensation + joint damping) while inactive and :meth:`~CartesianStiffn
 from the current pose with a stiffness ramp (:mod:`.activation`).
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence
@@ -122,6 +123,17 @@ class ServoStatus:
     null_space_dropped: bool = False  # the null-space term was dropped this cycle (J near a singularity)
 
 
+_F8 = np.dtype(float)
+
+
+def _frozen_or_copy(values) -> np.ndarray:
+    """``values`` itself if it is a read-only float64 array (fixed_cdr's views of a sample's bytes: they
+    cannot change), else a float64 copy (a caller's list or array may be edited after the call)."""
+    if values.__class__ is np.ndarray and not values.flags.writeable and values.dtype == _F8:
+        return values
+    return np.array(values, dtype=float)
+
+
 class JointStateMapper:
     """Maps a joint-state message (names in any order) onto the servo's joint order."""
 
@@ -141,10 +153,10 @@ class JointStateMapper:
                 self._own_order = names
         if names is self._own_order:                   # the usual case: the servo's own order, no extras
             n = len(names)
-            pos = np.array(positions, dtype=float)
+            pos = _frozen_or_copy(positions)
             if pos.shape != (n,):
                 raise InputError('joint_states.position', list(positions), f'{n} values (one per name)')
-            vel = np.array(velocities, dtype=float)
+            vel = _frozen_or_copy(velocities)
             return pos, (vel if vel.shape == (n,) else self._no_velocity)
         if names != self._names:
             lookup = {n: i for i, n in enumerate(names)}
@@ -185,6 +197,7 @@ class CartesianStiffnessServo:
         ``kernel``: the compiled cycle ('auto', 'compiled', 'python'; servo/kernel.py), command filter,
         null-space stiffness and joint-limit avoidance included."""
         n = robot.nv
+        self.lane_generation = 0        # moved on by every setter and non-lane cycle (kernel.py's steady lane)
         self.robot = robot
         self.n = n
         #: the lean per-cycle path (same answers as ``fast=False``, the plain reference code)
@@ -640,12 +653,18 @@ class CartesianStiffnessServo:
         alone), the input is non-finite or non-physical (:meth:`non_physical`). The result is a
         new array, finite and within the torque limits.
         """
-        if (self._compiled is not None and self.active and self._ramp is None and self._release is None
-                and self.p_d is not None):
-            # (held, ramping the stiffness at activation or the torque at deactivation: the Python path below)
-            tau = self._compiled.step(q, qdot, t, state_time, received_time)
-            if tau is not None:
-                return tau
+        compiled = self._compiled
+        if compiled is not None:
+            if compiled.lane_generation == self.lane_generation and not self.check_conditioning:
+                tau = compiled.lane_step(q, qdot, t, state_time, received_time)   # (the steady lane)
+                if tau is not None:
+                    return tau
+            self.lane_generation += 1         # any other cycle may change what the lane holds
+            if self.active and self._ramp is None and self._release is None and self.p_d is not None:
+                # (held, ramping the stiffness at activation or the torque at deactivation: the Python path below)
+                tau = compiled.step(q, qdot, t, state_time, received_time)
+                if tau is not None:
+                    return tau
         q = np.asarray(q, dtype=float)
         qdot = np.asarray(qdot, dtype=float)
         status = self.status
@@ -980,3 +999,19 @@ class CartesianStiffnessServo:
         """Tool orientation quaternion at the last step, (w x y z) or ``order='xyzw'`` (geometry_msgs)."""
         q = quaternion_from_matrix(self.kin.R)
         return q if order == 'wxyz' else np.array([q[1], q[2], q[3], q[0]])
+
+
+def _moves_lane_generation(method):
+    """``method`` of the servo that changes its set-up: it first moves ``lane_generation`` on, so that the
+    compiled steady lane re-arms from a full cycle (servo/kernel.py)."""
+    @functools.wraps(method)
+    def changed(self, *args, **kwargs):
+        self.lane_generation += 1
+        return method(self, *args, **kwargs)
+    return changed
+
+
+for _name, _method in list(vars(CartesianStiffnessServo).items()):
+    if callable(_method) and (_name.startswith('set_') or _name in ('hold', 'activate', 'deactivate')):
+        setattr(CartesianStiffnessServo, _name, _moves_lane_generation(_method))
+del _name, _method

@@ -54,6 +54,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Tuple, Union
 from cyclonedds.core import (GuardCondition, InstanceState, Policy, Qos, ReadCondition, SampleState,
                              ViewState, WaitSet)
 from cyclonedds.domain import DomainParticipant
+from cyclonedds.internal import dds_c_t
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
@@ -377,6 +378,7 @@ class _DdsPublisher(Publisher):
         self._ref = self.writer._ref
         # the servo loop's messages have a fixed-layout codec (same bytes, a fraction of the time)
         self._encode = ENCODERS.get(msg_type, msg_type.serialize)
+        self._matched = dds_c_t.publication_matched_status()     # get_subscription_count's status buffer
 
     def publish(self, msg: Any) -> None:
         if type(msg) is not self.msg_type:
@@ -397,7 +399,13 @@ class _DdsPublisher(Publisher):
             raise InputError(f'write on {self.topic}', ret, 'DDS return code 0')
 
     def get_subscription_count(self) -> int:
-        return len(self.writer.get_matched_subscriptions()) if self.writer is not None else 0
+        # (the writer's publication-matched status: one C call, no list of handles; cheap enough to ask
+        # every few cycles whether a feedback topic has a reader at all)
+        if self.writer is None:
+            return 0
+        if self.writer._get_publication_matched_status(self._ref, ctypes.byref(self._matched)) != 0:
+            return len(self.writer.get_matched_subscriptions())
+        return int(self._matched.current_count)
 
 
 class _DdsSubscription(Subscription):
