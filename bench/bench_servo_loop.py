@@ -90,7 +90,7 @@ sys.path.insert(0, str(REPO))
 from vsa_cubebot_control.transport import runner  # noqa: E402
 from vsa_cubebot_control.plotting import pyplot, save_figure  # noqa: E402
 from vsa_cubebot_control.output_files import atomic_output  # noqa: E402
-from process_cpu import context_switches, cpu_ns  # noqa: E402  (bench/, this script's folder)
+from process_cpu import context_switches, cpu_ns, main_thread_cpu_ns  # noqa: E402  (bench/, this script's folder)
 GOAL_P99_MS = 1.0
 GOAL_MISSED_PERCENT = 0.1
 
@@ -164,8 +164,8 @@ def stop_churn(churn: Optional[subprocess.Popen]) -> None:
 
 #: --save-runs / --from-runs: what is kept of each run (the sim's latency file + the CPU figures)
 RUN_FIELDS = ('latency_ns', 'missed', 'missed_stamps_ns', 'checked', 'overruns', 'stale_steps', 'stale_checked',
-              'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'sim_cpu_us', 'wakeups', 'sim_wakeups',
-              'ksoftirqd_runs', 'ksoftirqd_us', 'udp_drops')
+              'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'main_cpu_us', 'sim_cpu_us', 'wakeups',
+              'sim_wakeups', 'ksoftirqd_runs', 'ksoftirqd_us', 'udp_drops')
 
 
 def save_runs(path: Path, runs: dict, meta: dict) -> None:
@@ -221,8 +221,10 @@ def load_runs(paths: list) -> tuple:
     seconds = sorted({m['seconds'] for m in metas})
     algorithms = sorted({m['algorithm'] for m in metas})
     busy = sorted({tuple(m['echo_busy_us']) for m in metas if m.get('echo_busy_us')})
+    bases = sorted({m['baseline'] for m in metas if m.get('baseline')})
     meta = {'seconds': seconds[0] if len(seconds) == 1 else float('nan'), 'algorithm': '/'.join(algorithms),
             'echo_busy_us': busy[0] if len(busy) == 1 else None,
+            'baseline': ', '.join(bases) or 'the saved runs\' baseline',
             'load': '; '.join(f'{p}: {m.get("load", "?")}' for p, m in zip(paths, metas)),
             'modes': list(dict.fromkeys(k[0] for k in runs)), 'partners': list(dict.fromkeys(k[1] for k in runs)),
             'transports': list(dict.fromkeys(k[2] for k in runs)), 'left_out': sorted(left_out)}
@@ -372,7 +374,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     cpu = {}
     time.sleep(2.5)                                          # discovery + the sim's 1 s warm-up
     if sim.poll() is None and other.poll() is None:
-        t0, c0, s0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid)
+        t0, c0, s0, m0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid), main_thread_cpu_ns(other.pid)
         w0, v0 = context_switches(other.pid), context_switches(sim.pid)
         k0, u0 = ksoftirqd_schedstat(), udp_receive_drops()
         end = t0 + args.seconds
@@ -383,6 +385,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         cpu = {'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
                'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
                'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
+               'main_cpu_ns_per_s': (main_thread_cpu_ns(other.pid) - m0) / wall,
                'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
                'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
     stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
@@ -420,6 +423,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         rate = int(raw['checked']) / max((stop_ns - int(raw['first_counted_ns'])) * 1e-9, 1e-3)
         raw['cpu_us'] = cpu['cpu_ns_per_s'] / rate * 1e-3
         raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
+        raw['main_cpu_us'] = cpu['main_cpu_ns_per_s'] / rate * 1e-3
         raw['wakeups'] = cpu['wakeups_per_s'] / rate
         raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
         raw['udp_drops'] = cpu['udp_drops']
@@ -458,7 +462,7 @@ def pooled(runs: list) -> dict:
     drops = [float(r['udp_drops']) for r in runs if 'udp_drops' in r]
     return {'udp_drops': float(np.sum(drops)) if drops else float('nan'),
             'ksoftirqd_runs': mean('ksoftirqd_runs'), 'ksoftirqd_us': mean('ksoftirqd_us'), 'cpu_us': mean('cpu_us'),
-            'wakeups': mean('wakeups'), 'sim_wakeups': mean('sim_wakeups'), 'sim_cpu_us': mean('sim_cpu_us'),
+            'main_cpu_us': mean('main_cpu_us'), 'wakeups': mean('wakeups'), 'sim_wakeups': mean('sim_wakeups'), 'sim_cpu_us': mean('sim_cpu_us'),
             'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
             'missed': 100.0 * total('missed') / checked, 'per_run': per_run,
             'late_answers': 100.0 * np.count_nonzero(lat_ms > 1.0) / checked,
@@ -661,7 +665,7 @@ def main() -> int:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     if args.from_runs:
         runs, meta = load_runs(args.from_runs)
-        args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, None
+        args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, meta['baseline']
         args.echo_busy_us = meta['echo_busy_us']
         print(f'runs of {", ".join(str(p) for p in args.from_runs)} (load: {meta["load"]})')
         if meta['left_out']:
@@ -761,7 +765,8 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
     load += f', load average {os.getloadavg()[0]:.2f} at the end'
     if args.save_runs and not args.breakdown:
         save_runs(args.save_runs, runs, {'seconds': args.seconds, 'algorithm': args.algorithm, 'load': load,
-                                         'echo_busy_us': args.echo_busy_us})
+                                         'echo_busy_us': args.echo_busy_us,
+                                         'baseline': str(args.baseline) if args.baseline else None})
         print(f'runs saved: {args.save_runs} (print again, or pool with other saved runs: --from-runs FILE [FILE ...])')
     if args.breakdown:
         if notes:
@@ -800,6 +805,7 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
             ('  stalls (misses < 1.5 ms apart)', 'stalls', None, '{}'),
             ('  misses in the longest stalls', 'longest', None, '{}'),
             ('process CPU per cycle (us)', 'cpu_us', None, '{:.1f}'),
+            ('  of it the main thread (us)', 'main_cpu_us', None, '{:.1f}'),
             ('sim process CPU per cycle (us)', 'sim_cpu_us', None, '{:.1f}'),
             ('process thread wake-ups per cycle', 'wakeups', None, '{:.2f}'),
             ('sim thread wake-ups per cycle', 'sim_wakeups', None, '{:.2f}'),

@@ -25,6 +25,15 @@ def cpu_ns(pid: int) -> int:
     return _task_sum(pid, 'schedstat', lambda text: int(text.split()[0]))
 
 
+def main_thread_cpu_ns(pid: int) -> int:
+    """CPU time (ns) of a process's main thread so far (the one whose id is the pid: a node's executor), 0 if gone."""
+    try:
+        with open(f'/proc/{pid}/task/{pid}/schedstat') as fh:
+            return int(fh.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
 def _voluntary_switches(status: str) -> int:
     for line in status.splitlines():
         if line.startswith('voluntary_ctxt_switches:'):

@@ -69,7 +69,6 @@ from ._diagnostics import ERROR, OK, WARN, single_status_array
 from ._effort_commands import command_dimension, command_label
 from ._realtime import freeze_startup_objects
 from ..transport.fixed_cdr import JointStateArrays, decode_joint_state_arrays, stamped_doubles_bytes
-from ._stamps import stamp_ns
 from ..topics import DIAGNOSTICS, JOINT_STATES
 
 NODE_NAME = 'cartesian_stiffness_servo'
@@ -259,14 +258,14 @@ class CartesianStiffnessServoNode:
         self.t.logger.warning(f'ignored {what}: {exc}', throttle_duration_sec=1.0, throttle_key=what)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        """One joint-state message (the subscription delivers :meth:`_on_joint_state_arrays`)."""
-        self._on_state(stamp_ns(msg.header.stamp), msg.name, msg.position, msg.velocity)
+        """One joint-state message object (the subscription delivers arrays: :meth:`_on_joint_state_arrays`)."""
+        stamp = msg.header.stamp
+        self._on_joint_state_arrays(JointStateArrays(int(stamp.sec), int(stamp.nanosec), msg.name, msg.position,
+                                                     msg.velocity))
 
     def _on_joint_state_arrays(self, msg: JointStateArrays) -> None:
-        self._on_state(msg.sec * 1_000_000_000 + msg.nanosec, msg.name, msg.position, msg.velocity)
-
-    def _on_state(self, ns: int, names, position, velocity) -> None:
-        """A joint state: stamp (ns), names, positions (rad), velocities (rad/s) -> checks, then a cycle."""
+        """A joint state (stamp, names, positions rad, velocities rad/s) -> checks, then a cycle."""
+        ns = msg.sec * 1_000_000_000 + msg.nanosec
         now_ns = self.t.now_ns()
         if ns:   # a stamp is checked against our clock; the watchdog itself runs on arrival time
             if ns - now_ns > self._max_future_ns:
@@ -283,7 +282,7 @@ class CartesianStiffnessServoNode:
         else:
             ns = now_ns
         try:
-            self._q, self._qdot = self.mapper.map(names, position, velocity)
+            self._q, self._qdot = self.mapper.map(msg.name, msg.position, msg.velocity)
         except InputError as exc:
             self._bad_input('joint state', exc)
             return
