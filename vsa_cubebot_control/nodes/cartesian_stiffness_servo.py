@@ -120,6 +120,7 @@ class CartesianStiffnessServoNode:
         self.servo = CartesianStiffnessServo(robot, friction=setup.compensation if friction else None,
                                              blend_time=blend, fallback_damping=setup.joint_damping)
         self.servo.hold()                                      # nothing but gravity + damping until activated
+        self._no_flags = self.servo.no_flags                   # (the core's shared all-False flags)
         for name in CORE_PARAMETERS:
             self._apply(name, values[name])
         transport.logger.info(f'servo cycle: {self.servo.kernel}')   # compiled / python (servo/kernel.py)
@@ -363,27 +364,28 @@ class CartesianStiffnessServoNode:
 
     def _after_command(self) -> None:
         """A cycle's bookkeeping, after its command is out: counters, mode changes, feedback, diagnostics."""
-        status = self.servo.status                # (read without the lock: only this thread steps the servo)
-        mode = status.mode
         self.cycles += 1
-        if status.error_clamped:
-            self.clamped_cycles += 1
-        flags = status.saturated                  # (in most cycles the core's shared all-False no_flags)
-        if flags is not self.servo.no_flags and flags.any():
-            self.saturated_cycles += 1
-        if mode != 'servo' or mode != self._mode or self._autostart_pending:
-            self._unusual_cycle(mode, status)
+        status = self.servo.status                # (read without the lock: only this thread steps the servo)
+        # (saturated is the core's shared all-False no_flags unless a joint saturated)
+        if (status.mode != 'servo' or self._mode != 'servo' or status.error_clamped
+                or status.saturated is not self._no_flags or self._autostart_pending):
+            self._unusual_cycle(status)
         if self.cycles % self.publish_divider == 0:
-            self._publish_feedback(mode == 'servo')
+            self._publish_feedback(status.mode == 'servo')
         if self._diagnostics_due:
             self.publish_diagnostics()
         dt = time.perf_counter() - self._cycle_t0
         if dt > self._cycle_s_max:
             self._cycle_s_max = dt
 
-    def _unusual_cycle(self, mode: str, status) -> None:
-        """The bookkeeping of a cycle that is not an ordinary servo cycle like the last one: a fallback or
-        held cycle, a mode change, autostart's first accepted joint state."""
+    def _unusual_cycle(self, status) -> None:
+        """The bookkeeping of a cycle that is not an ordinary servo cycle like the last one: a clamped error,
+        a saturated joint, a fallback or held cycle, a mode change, autostart's first accepted joint state."""
+        mode = status.mode
+        self.clamped_cycles += status.error_clamped
+        flags = status.saturated
+        if flags is not self._no_flags and flags.any():
+            self.saturated_cycles += 1
         if mode == 'fallback':
             self.fallback_cycles += 1
         if mode != self._mode:

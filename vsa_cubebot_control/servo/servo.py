@@ -126,14 +126,6 @@ class ServoStatus:
 _F8 = np.dtype(float)
 
 
-def _frozen_or_copy(values) -> np.ndarray:
-    """``values`` itself if it is a read-only float64 array (fixed_cdr's views of a sample's bytes: they
-    cannot change), else a float64 copy (a caller's list or array may be edited after the call)."""
-    if values.__class__ is np.ndarray and not values.flags.writeable and values.dtype == _F8:
-        return values
-    return np.array(values, dtype=float)
-
-
 class JointStateMapper:
     """Maps a joint-state message (names in any order) onto the servo's joint order."""
 
@@ -153,10 +145,15 @@ class JointStateMapper:
                 self._own_order = names
         if names is self._own_order:                   # the usual case: the servo's own order, no extras
             n = len(names)
-            pos = _frozen_or_copy(positions)
+            # float64 arrays over a ``bytes`` object (fixed_cdr's views of a sample) cannot change: used as
+            # they are; anything else is copied (a caller's list or array may be edited after the call)
+            pos, vel = positions, velocities
+            if pos.__class__ is not np.ndarray or pos.base.__class__ is not bytes or pos.dtype != _F8:
+                pos = np.array(positions, dtype=float)
             if pos.shape != (n,):
                 raise InputError('joint_states.position', list(positions), f'{n} values (one per name)')
-            vel = _frozen_or_copy(velocities)
+            if vel.__class__ is not np.ndarray or vel.base.__class__ is not bytes or vel.dtype != _F8:
+                vel = np.array(velocities, dtype=float)
             return pos, (vel if vel.shape == (n,) else self._no_velocity)
         if names != self._names:
             lookup = {n: i for i, n in enumerate(names)}
