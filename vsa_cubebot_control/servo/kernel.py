@@ -187,18 +187,24 @@ class CompiledCycle:
             return self.servo.no_flags
         return np.array([bool(mask & b) for b in self._bits])
 
-    def step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
-        """The command of an ordinary cycle, or None: the caller runs the Python path (see the module doc)."""
-        s = self.servo
+    def _usable(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]) -> bool:
+        """The state is n float64 positions and velocities in arrays, received and stamped recently enough
+        (else the Python path runs the cycle and words the reason)."""
         f8 = _F8                                # (identity first: comparing a dtype with np.float64 converts it)
         if (q.__class__ is not np.ndarray or qdot.__class__ is not np.ndarray or q.shape != self._shape
                 or qdot.shape != self._shape or (q.dtype is not f8 and q.dtype != f8)
                 or (qdot.dtype is not f8 and qdot.dtype != f8)):
-            return None
+            return False
+        s = self.servo
         if received_time is not None and not (t - received_time <= s.stale_timeout):
+            return False
+        return state_time is None or -s.max_future_stamp <= t - state_time <= s.stale_timeout
+
+    def step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
+        """The command of an ordinary cycle, or None: the caller runs the Python path (see the module doc)."""
+        if not self._usable(q, qdot, t, state_time, received_time):
             return None
-        if state_time is not None and not (-s.max_future_stamp <= t - state_time <= s.stale_timeout):
-            return None
+        s = self.servo
         law = s.law
         if s.p_d is None or (s.elbow is not None and s.elbow_target is None) or s.check_conditioning:
             return None
@@ -340,16 +346,9 @@ class CompiledCycle:
     def lane_step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
         """The armed plain cycle again with this (q rad, qdot rad/s, t s): the command, or None (the caller
         runs :meth:`step`'s path). Only while ``lane_generation`` equals the servo's (servo.step checks)."""
-        f8 = _F8
-        if (q.__class__ is not np.ndarray or qdot.__class__ is not np.ndarray or q.shape != self._shape
-                or qdot.shape != self._shape or (q.dtype is not f8 and q.dtype != f8)
-                or (qdot.dtype is not f8 and qdot.dtype != f8)):
+        if not self._usable(q, qdot, t, state_time, received_time):
             return None
         s = self.servo
-        if received_time is not None and not (t - received_time <= s.stale_timeout):
-            return None
-        if state_time is not None and not (-s.max_future_stamp <= t - state_time <= s.stale_timeout):
-            return None
         mode = self._lane_pin
         if mode == 2:
             pin.computeAllTerms(self._model, self._data, q, qdot)
