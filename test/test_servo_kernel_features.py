@@ -273,8 +273,9 @@ _LANE_SETTERS = {
 def test_steady_lane_follows_every_setter(arm, law):
     """The compiled steady lane (kernel.CompiledCycle.lane_step: the last plain cycle's C-call arguments
     reused) against the reference over 300 cycles, with a random setter call every 7th cycle, a new
-    target and a NaN state now and then: the torques agree to 1e-12 in every cycle, the lane runs most
-    cycles, and never the cycle right after a setter (which re-arms it from what is current)."""
+    target, a NaN state and a caller's kin.update now and then: the torques and the current pose agree
+    to 1e-12 in every cycle, the lane runs most cycles, and never the cycle right after a setter (which
+    re-arms it from what is current)."""
     setup = ARMS[arm]
     n = setup.robot.nv
     rng = np.random.default_rng(17)
@@ -307,13 +308,47 @@ def test_steady_lane_follows_every_setter(arm, law):
             for s in (fast, ref):
                 s.set_target(*target)
             after_setter = True
+        if k % 37 == 20:                                 # a caller's own kinematics between two cycles
+            for s in (fast, ref):
+                s.kin.update(q0)
         t += 0.001
         taus = [s.step(q, qdot, t) for s in (fast, ref)]
         assert np.abs(taus[0] - taus[1]).max() <= 1e-12 * max(np.abs(taus[1]).max(), 1e-300), (k, taus[0] - taus[1])
         _same_status(fast, ref)
+        for a, b in zip(fast.current_pose(), ref.current_pose()):   # the pose of this cycle's q
+            assert np.abs(a - b).max() <= 1e-12, k
         lane_now = fast._compiled.lane_cycles
         if after_setter:
             assert lane_now == lane_before, f'cycle {k}: the lane ran right after a setter'
             after_setter = False
         lane_before = lane_now
     assert fast._compiled.lane_cycles > 150, fast._compiled.lane_cycles    # (most cycles)
+
+
+@COMPILED
+@pytest.mark.parametrize('arm', sorted(ARMS))
+def test_steady_lane_reports_the_pose_of_its_own_cycle_after_a_callers_kin_update(arm):
+    """Plain kinematics (no tool or reference offset: Kinematics.update rebinds p and R there): a caller's
+    kin.update(q0) between two lane cycles must not leave current_pose at q0."""
+    setup = ARMS[arm]
+    n = setup.robot.nv
+    q0 = setup.configurations['figure3']
+    fast, ref = (CartesianStiffnessServo(setup.robot, friction=setup.compensation, fast=f,
+                                         kernel='compiled' if f else 'python') for f in (True, False))
+    kin = Kinematics(setup.robot)
+    kin.update(q0)
+    for s in (fast, ref):
+        s.set_stale_timeout(1.0)
+        s.set_target(kin.p + 0.02, kin.R)
+    t = 0.0
+    for k in range(60):
+        q = q0 + 0.1 * np.sin(0.05 * k + np.arange(n))
+        if k % 5 == 3:
+            for s in (fast, ref):
+                s.kin.update(q0)
+        t += 0.001
+        taus = [s.step(q, np.zeros(n), t) for s in (fast, ref)]
+        assert np.abs(taus[0] - taus[1]).max() <= 1e-12 * max(np.abs(taus[1]).max(), 1e-300), k
+        for a, b in zip(fast.current_pose(), ref.current_pose()):
+            assert np.abs(a - b).max() <= 1e-12, k
+    assert fast._compiled.lane_cycles > 40, fast._compiled.lane_cycles

@@ -366,6 +366,8 @@ class CompiledCycle:
             st.saturated = self._flags(sat) if sat else s.no_flags
             st.rate_limited = self._flags(rate) if rate else s.no_flags
         s._last_t = t
+        kin = s.kin                             # (the pose of this q, as step sets it: a caller's kin.update
+        kin.p, kin.R = self._p, self._R         # between two cycles rebinds them)
         self.cycles += 1
         self.lane_cycles += 1
         return self._tau.copy()
