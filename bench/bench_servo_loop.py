@@ -165,7 +165,7 @@ def stop_churn(churn: Optional[subprocess.Popen]) -> None:
 #: --save-runs / --from-runs: what is kept of each run (the sim's latency file + the CPU figures)
 RUN_FIELDS = ('latency_ns', 'missed', 'missed_stamps_ns', 'checked', 'overruns', 'stale_steps', 'stale_checked',
               'late_ticks', 'ticks', 'first_counted_ns', 'cpu_us', 'main_cpu_us', 'sim_cpu_us', 'wakeups',
-              'sim_wakeups', 'ksoftirqd_runs', 'ksoftirqd_us', 'udp_drops')
+              'sim_wakeups', 'ksoftirqd_runs', 'ksoftirqd_us', 'udp_drops', 'steal_us')
 
 
 def save_runs(path: Path, runs: dict, meta: dict) -> None:
@@ -254,6 +254,17 @@ def udp_receive_drops() -> int:
     try:
         lines = [line.split() for line in Path('/proc/net/snmp').read_text().splitlines() if line.startswith('Udp:')]
         return int(lines[1][lines[0].index('RcvbufErrors')])
+    except (OSError, ValueError, IndexError):
+        return -1
+
+
+def steal_ns() -> int:
+    """CPU time the hypervisor gave to others while this VM's CPUs wanted to run (all CPUs, ns, since
+    boot; /proc/stat steal, in USER_HZ ticks); -1 if unreadable. A run with much steal was disturbed
+    from outside the machine, for every process alike."""
+    try:
+        fields = Path('/proc/stat').read_text().split('\n', 1)[0].split()
+        return int(fields[8]) * 1_000_000_000 // os.sysconf('SC_CLK_TCK')
     except (OSError, ValueError, IndexError):
         return -1
 
@@ -376,16 +387,17 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     if sim.poll() is None and other.poll() is None:
         t0, c0, s0, m0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid), main_thread_cpu_ns(other.pid)
         w0, v0 = context_switches(other.pid), context_switches(sim.pid)
-        k0, u0 = ksoftirqd_schedstat(), udp_receive_drops()
+        k0, u0, st0 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
         end = t0 + args.seconds
         while time.monotonic() < end and sim.poll() is None and other.poll() is None:
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
         wall = time.monotonic() - t0
-        k1, u1 = ksoftirqd_schedstat(), udp_receive_drops()
+        k1, u1, st1 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
         cpu = {'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
                'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
                'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
                'main_cpu_ns_per_s': (main_thread_cpu_ns(other.pid) - m0) / wall,
+               'steal_ns_per_s': (st1 - st0) / wall if min(st0, st1) >= 0 else float('nan'),
                'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
                'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
     stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
@@ -424,6 +436,7 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         raw['cpu_us'] = cpu['cpu_ns_per_s'] / rate * 1e-3
         raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
         raw['main_cpu_us'] = cpu['main_cpu_ns_per_s'] / rate * 1e-3
+        raw['steal_us'] = cpu['steal_ns_per_s'] / rate * 1e-3
         raw['wakeups'] = cpu['wakeups_per_s'] / rate
         raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
         raw['udp_drops'] = cpu['udp_drops']
@@ -462,7 +475,8 @@ def pooled(runs: list) -> dict:
     drops = [float(r['udp_drops']) for r in runs if 'udp_drops' in r]
     return {'udp_drops': float(np.sum(drops)) if drops else float('nan'),
             'ksoftirqd_runs': mean('ksoftirqd_runs'), 'ksoftirqd_us': mean('ksoftirqd_us'), 'cpu_us': mean('cpu_us'),
-            'main_cpu_us': mean('main_cpu_us'), 'wakeups': mean('wakeups'), 'sim_wakeups': mean('sim_wakeups'), 'sim_cpu_us': mean('sim_cpu_us'),
+            'main_cpu_us': mean('main_cpu_us'), 'steal_us': mean('steal_us'), 'wakeups': mean('wakeups'),
+            'sim_wakeups': mean('sim_wakeups'), 'sim_cpu_us': mean('sim_cpu_us'),
             'cycles': checked, 'p50': p50, 'p99': p99, 'max': pmax,
             'missed': 100.0 * total('missed') / checked, 'per_run': per_run,
             'late_answers': 100.0 * np.count_nonzero(lat_ms > 1.0) / checked,
@@ -812,6 +826,7 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
             ('UDP receive-buffer drops (system)', 'udp_drops', None, '{:.0f}'),
             ('ksoftirqd runs per 1000 cycles', 'ksoftirqd_runs', None, '{:.1f}'),
             ('ksoftirqd CPU per cycle (us)', 'ksoftirqd_us', None, '{:.2f}'),
+            ('host steal time per cycle, all CPUs (us)', 'steal_us', None, '{:.2f}'),
             ('stale steps, old definition (%)', 'stale', None, '{:.3f}'),
             ('sim ticks > 0.5 ms late (%)', 'late_ticks', None, '{:.3f}'),
             ('sim timer overruns (> 20 steps)', 'overruns', None, '{}'),

@@ -1,6 +1,7 @@
 """bench_servo_loop's bookkeeping of the closed-loop runs: the pooled echo floor, the interval
 verdicts and the saved runs (--save-runs / --from-runs), on made-up runs with hand-counted figures."""
 
+import os
 import sys
 from pathlib import Path
 
@@ -95,3 +96,13 @@ def test_bad_saved_runs_are_refused_by_name(tmp_path):
     loop.save_runs(tmp_path / 'c.npz', elsewhere, {'seconds': 1.0, 'algorithm': 'x', 'load': ''})
     with pytest.raises(SystemExit, match='c.npz: no column in common'):
         loop.load_runs([tmp_path / 'a.npz', tmp_path / 'c.npz'])
+
+
+def test_steal_time_reads_proc_stat_and_only_grows():
+    """The table's host steal row: /proc/stat's steal field (the 8th number of the cpu line, USER_HZ
+    ticks) in ns, never decreasing."""
+    first = loop.steal_ns()
+    fields = Path('/proc/stat').read_text().split('\n', 1)[0].split()
+    assert fields[0] == 'cpu' and len(fields) >= 9
+    read_between = int(fields[8]) * 1_000_000_000 // os.sysconf('SC_CLK_TCK')
+    assert 0 <= first <= read_between <= loop.steal_ns()
