@@ -288,8 +288,10 @@ def test_link_cut_bridge_holds_then_resumes_on_the_relatched_plans(drawing_run):
     assert after > before                # the bridge got the latched plan again (a new plan number)
     cmds = [(t, np.array(msgs.deserialize('trajectory_msgs/msg/JointTrajectory', d).points[0].positions))
             for t, d in loc['/vsa_cubes/command']]
-    held = np.array([c for t, c in cmds if hold[0] + 0.1e9 < t < restore_ns])
-    assert len(held) >= 2 and np.ptp(held, axis=0).max() == 0.0    # one reference, held (the hold may start late in the 2 s)
+    # held until the latched plan plays again: the hold may start late in the 2 s cut on a slow machine
+    # (1.99 s once), so the window runs to the status that says the plan plays, not to the restore
+    held = np.array([c for t, c in cmds if hold[0] + 0.1e9 < t < played[0] - 0.05e9])
+    assert len(held) >= 2 and np.ptp(held, axis=0).max() == 0.0, (len(held), (played[0] - hold[0]) * 1e-9)
     moving = np.array([c for t, c in cmds if t > played[0] + 0.2e9])
     assert np.ptp(moving[:, :4], axis=0).max() > 1e-3               # playing again
 
