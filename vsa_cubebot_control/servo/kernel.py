@@ -281,9 +281,10 @@ class CompiledCycle:
         r = self._k.cycle(code, q, qdot, t, *rest)
         if r.__class__ is int:
             return None
-        # a plain cycle: the next ones may go through lane_step with these arguments (see the module doc)
+        # a plain cycle: the next ones may go through lane_step with these arguments (see the module doc;
+        # features None already means no null space, joint-limit avoidance or filter transition)
         if (features is None and code != 11 and not blend and not (law.needs_elbow and s.elbow is not None)
-                and p_d is s.p_d and not ns.active and not jl.active):
+                and p_d is s.p_d):
             self._lane_code, self._lane_args = code, rest
             self._lane_pin = 2 if (law.needs_inertia or law.needs_nle) else 0 if fk else 1
             self.lane_generation = s.lane_generation
