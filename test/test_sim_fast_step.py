@@ -73,7 +73,7 @@ def test_fast_step_rejects_bad_torque(bad):
 def test_compiled_step_is_built_and_selectable(monkeypatch):
     """make setup / colcon build it; VSA_CUBEBOT_KERNEL=python (or kernel='python') selects the Python step."""
     if torque_arm.KERNEL_IMPORT_ERROR and kernel_module.requested() == 'python':
-        pytest.skip(f'{kernel_module.ENV_VAR}=python: the pure-Python step is asked for')
+        pytest.skip(f'{kernel_module.ENV_VAR}=python and the sim kernel not built: the pure-Python step is asked for')
     assert torque_arm._torque_arm_kernel is not None, torque_arm.KERNEL_IMPORT_ERROR
     monkeypatch.delenv(kernel_module.ENV_VAR, raising=False)   # the default first; the variable is set below
     robot, plant = SETUP.robot, SETUP.friction
