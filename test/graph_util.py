@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from proc_util import make_env, read_until
+from vsa_cubebot_control.launcher import READY_MARK
 
 
 REPO = Path(__file__).resolve().parent.parent
@@ -130,8 +131,8 @@ class ParamClient:
 
 
 def wait_ready(proc, timeout=30):
-    """Read a node's stderr until its `started on the` line (returns the lines read) or fail."""
-    return read_until(proc.stderr, 'started on the', timeout, 'node not ready:')
+    """Read a node's stderr until its ready line (launcher.READY_MARK; returns the lines read) or fail."""
+    return read_until(proc.stderr, READY_MARK, timeout, 'node not ready:')
 
 
 def domain_fixtures(domain):

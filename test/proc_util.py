@@ -1,10 +1,10 @@
 """Process and spin helpers shared by the integration tests (child env on a test domain, stop)."""
 
-import ast
 import os
 import random
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -139,9 +139,9 @@ def read_until(stream, text, timeout, what='text'):
 
 
 def setup_py_nodes():
-    """The node executables setup.py declares (its ``NODES`` tuple, read without running setup())."""
-    tree = ast.parse((REPO / 'setup.py').read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, 'id', None) == 'NODES' for t in node.targets):
-            return set(ast.literal_eval(node.value))
-    raise AssertionError('setup.py has no NODES tuple')
+    """The node executables setup.py declares (bench_node_startup.setup_py_nodes reads its ``NODES``)."""
+    bench = str(REPO / 'bench')
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    from bench_node_startup import setup_py_nodes as declared
+    return set(declared(REPO))

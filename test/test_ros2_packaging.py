@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from proc_util import REPO, setup_py_nodes
+from vsa_cubebot_control.launcher import READY_MARK
 from ros2_util import DDS_SETUP_LOCK, RclpyObserver, fresh_domain, on_each, overlay_env, requires_ros2
 
 pytestmark = [pytest.mark.integration, pytest.mark.rclpy, requires_ros2]
@@ -153,12 +154,12 @@ def run_nodes(ros2_overlay, nodes):
             pending = set(procs) - set(results)
 
             def up():
-                started = {n for n in pending if procs[n].says('started on the')}
+                started = {n for n in pending if procs[n].says(READY_MARK)}
                 return bool(started & _node_names(observer)) or any(procs[n].proc.poll() is not None for n in pending)
             observer.spin_until(up, min(10.0, max(0.0, deadline - time.monotonic())))
             res = ros2_cli(env, 'node', 'list', '--no-daemon', '--spin-time', '1')
             listed = {line.strip() for line in res.stdout.splitlines() if line.strip()}
-            now = [node for node in sorted(pending) if f'/{node}' in listed and procs[node].says('started on the')]
+            now = [node for node in sorted(pending) if f'/{node}' in listed and procs[node].says(READY_MARK)]
             for node in pending:
                 code = procs[node].proc.poll()
                 assert code is None, f'{node} exited {code} before it was stopped: {procs[node].output()[-3000:]}'

@@ -325,6 +325,74 @@ def test_steady_lane_follows_every_setter(arm, law):
     assert fast._compiled.lane_cycles > 150, fast._compiled.lane_cycles    # (most cycles)
 
 
+#: a caller's own assignments that bypass the setters: (what, value maker); each must re-arm the lane as a
+#: setter does (set_up_writes.CountsWrites, servo._set_up_attribute)
+_LANE_ASSIGNMENTS = {
+    'gains.Kp': lambda rng, n, s: np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)]),
+    'gains.kv': lambda rng, n, s: rng.uniform(0, 600, n),
+    'gains.cartesian_damping': lambda rng, n, s: np.diag(rng.uniform(10, 300, 6)),
+    'gains.operational_damping': lambda rng, n, s: np.diag(rng.uniform(5, 150, 6)),
+    'gains.joint_space_damping': lambda rng, n, s: float(rng.uniform(1, 40)),
+    'limits.torque': lambda rng, n, s: rng.uniform(20, 400, n),
+    'limits.torque_rate': lambda rng, n, s: rng.uniform(2000, 50000, n),
+    'limits.max_translation_error': lambda rng, n, s: float(rng.uniform(0.001, 0.05)),
+    'servo.error_frame': lambda rng, n, s: 'world' if s.error_frame == 'tool' else 'tool',
+    'servo.p_d': lambda rng, n, s: s.p_d + rng.uniform(-0.02, 0.02, 3),
+    'servo.check_conditioning': lambda rng, n, s: not s.check_conditioning,
+    'null_space.configure': lambda rng, n, s: ({'stiffness': rng.uniform(0, 80, n), 'damping': rng.uniform(0, 8, n)}
+                                               if not s.null_space.active else {'stiffness': 0.0, 'damping': 0.0}),
+    'joint_limits.configure': lambda rng, n, s: ({'margin': 0.3, 'stiffness': rng.uniform(0, 200, n)}
+                                                 if not s.joint_limits.active else {'stiffness': 0.0, 'damping': 0.0}),
+}
+
+
+@COMPILED
+@pytest.mark.parametrize('arm', sorted(ARMS))
+@pytest.mark.parametrize('law', ['jacobian_transpose', 'operational_space', 'cartesian_damping'])
+def test_steady_lane_follows_a_callers_own_assignments(arm, law):
+    """As test_steady_lane_follows_every_setter, with the set-up changed by assignment instead of a setter
+    (``servo.gains.Kp = K``, ``servo.limits.torque = t``, ``servo.p_d = p``, ``servo.null_space.configure``
+    ...) every 7th cycle: the torques agree with the reference to 1e-12 in every cycle and the lane never
+    runs the cycle right after an assignment."""
+    setup = ARMS[arm]
+    n = setup.robot.nv
+    rng = np.random.default_rng(23)
+    fast, ref = (_configure(np.random.default_rng(8), setup, law, f, 'compiled' if f else 'python')
+                 for f in (True, False))
+    q0 = setup.configurations['figure3']
+    kin = Kinematics(setup.robot)
+    kin.update(q0)
+    for s in (fast, ref):
+        s.set_target(kin.p + 0.02, kin.R)
+    names = sorted(_LANE_ASSIGNMENTS)
+    t, after, lane_before, lane_after_assignment = 0.0, None, 0, []
+    for k in range(300):
+        q = q0 + 0.05 * np.sin(0.01 * k + np.arange(n))
+        qdot = 0.2 * np.cos(0.01 * k + np.arange(n))
+        if k % 7 == 3:
+            after = names[k // 7 % len(names)]
+            value = _LANE_ASSIGNMENTS[after](rng, n, ref)
+            where, attribute = after.split('.')
+            for s in (fast, ref):
+                if attribute == 'configure':
+                    getattr(s, where).configure(**value)
+                else:
+                    target = s if where == 'servo' else getattr(s, where)
+                    setattr(target, attribute, value.copy() if isinstance(value, np.ndarray) else value)
+        t += 0.001
+        taus = [s.step(q, qdot, t) for s in (fast, ref)]
+        assert np.abs(taus[0] - taus[1]).max() <= _tolerance(ref, q, qdot), (k, after, taus[0] - taus[1])
+        _same_status(fast, ref)
+        lane_now = fast._compiled.lane_cycles
+        if after is not None:
+            if lane_now != lane_before:
+                lane_after_assignment.append((k, after))
+            after = None
+        lane_before = lane_now
+    assert not lane_after_assignment, f'the lane ran right after these assignments: {lane_after_assignment}'
+    assert fast._compiled.lane_cycles > 60, fast._compiled.lane_cycles
+
+
 @COMPILED
 @pytest.mark.parametrize('arm', sorted(ARMS))
 def test_steady_lane_reports_the_pose_of_its_own_cycle_after_a_callers_kin_update(arm):

@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import InputError
 from .parameters import PARAMETERS
 from .robot_model import RobotModel
+from .set_up_writes import counts_calls
 
 
 class JointLimitAvoidance:
@@ -45,6 +46,7 @@ class JointLimitAvoidance:
         self._hi = np.where(self.bounded, self.upper - self.margin, np.inf)
         self._bands = list(zip(self._lo.tolist(), self._hi.tolist()))
 
+    @counts_calls
     def configure(self, margin=None, stiffness=None, damping=None) -> None:
         """Margin (rad, >= 0, below half of every bounded joint's range), stiffness (Nm/rad) and damping
         (Nm s/rad) (one or n values >= 0); None keeps a value."""

@@ -23,11 +23,15 @@ committed only if the cycle ran.
 The steady lane (:meth:`CompiledCycle.lane_step`): a plain cycle (no filter transition, null space,
 joint-limit avoidance, law (11) or elbow law, no blend) keeps the C call's arguments, and while the
 servo's ``lane_generation`` is unchanged the next cycles pass only (q, qdot, t) through a short
-check. Every servo setter (``set_*``, hold, activate, deactivate) and every cycle that is not a
-lane cycle moves the generation on, so that the next lane cycle is armed by a full cycle with what
-is current. The same C call, the same numbers; what it saves is the Python glue that reads ~40
-attributes each cycle, the largest part of a cycle's cost with cold caches (between two 1 kHz
-joint states the other processes evict them).
+check. Every servo setter (``set_*``, hold, activate, deactivate) and every cycle that is not a lane
+cycle moves the generation on. A change made around the setters stops the lane too: an assignment
+inside the gains or limits (``servo.gains.Kp = K``) or a direct ``configure`` of the null space or
+joint-limit avoidance moves :data:`.set_up_writes.COUNT` on, and a lane cycle first checks that the
+servo's target, elbow target, error frame, law, gains, limits, activity and ``check_conditioning``
+are the objects it was armed with (``servo.p_d = p``). So the next lane cycle is armed by a full
+cycle with what is current. The same C call, the same numbers; what it saves is the Python glue
+that reads ~40 attributes each cycle, the largest part of a cycle's cost with cold caches (between
+two 1 kHz joint states the other processes evict them).
 
 Every unusual cycle goes to the Python path, which words the reason: the first cycle (no target,
 no elbow target yet), a new unfiltered IK target (law 2), an IK that does not converge, a
@@ -50,6 +54,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, UnreachableError
+from .set_up_writes import COUNT as SET_UP_WRITES
 
 try:
     from . import _servo_kernel
@@ -173,7 +178,9 @@ class CompiledCycle:
         self.cycles = 0                         # cycles the kernel computed (the others: the Python path)
         self.lane_cycles = 0                    # of those, through lane_step
         self.lane_generation = -1               # the servo's lane_generation the lane was armed at (-1: none)
+        self.lane_writes = -1                   # set_up_writes.COUNT then
         self._lane_code, self._lane_pin, self._lane_args = 0, 0, ()
+        self._lane_set_up = (None,) * 9         # the servo's attributes the arguments came from (lane_step)
 
     @staticmethod
     def applicable(servo, friction_terms) -> bool:
@@ -206,7 +213,8 @@ class CompiledCycle:
             return None
         s = self.servo
         law = s.law
-        if s.p_d is None or (s.elbow is not None and s.elbow_target is None) or s.check_conditioning:
+        applied_p, elbow = s.p_d, s.elbow      # (each read once: the servo's set-up attributes are properties)
+        if applied_p is None or (elbow is not None and s.elbow_target is None) or s.check_conditioning:
             return None
         code = LAW_CODES[law.name]
         f, ns, jl = s.command_filter, s.null_space, s.joint_limits
@@ -216,7 +224,7 @@ class CompiledCycle:
             if pose_pending:                    # law (2) in a target transition: this cycle's target and its IK
                 seed = s.ik_seed()              # (as servo._prepare_cycle; the kernel then has no target path)
                 p_d, R_d = self._pd, self._Rd   # CommandFilter.peek_pose in C
-                s_p, s_R = _servo_kernel.pose_step(f.pose_path(s.p_d, s.R_d), f.time_step(t), f.target_time_constant,
+                s_p, s_R = _servo_kernel.pose_step(f.pose_path(applied_p, s.R_d), f.time_step(t), f.target_time_constant,
                                                    f.target_velocity_limit, f.target_angular_velocity_limit,
                                                    f.p_c, f.R_c, p_d, R_d)
                 if s_p == 1.0 and s_R == 1.0:   # arrived: the command itself
@@ -233,7 +241,7 @@ class CompiledCycle:
             else:
                 q_d = s._q_d
         if p_d is None:
-            p_d, R_d = s.p_d, s.R_d
+            p_d, R_d = applied_p, s.R_d
         model, data = self._model, self._data
         fk = False                              # (True: the kernel's own kinematics, data.oMi and data.J untouched)
         if law.needs_inertia or law.needs_nle:
@@ -249,7 +257,7 @@ class CompiledCycle:
         if features:                            # (None: the plain cycle, no feature arguments to pass)
             # the command filter's cycle (CommandFilter.elapsed / step_pose / step_stiffness), committed below
             if pose_pending:
-                pose_state, p_out, R_out = f.pose_path(s.p_d, s.R_d), np.empty(3), np.empty((3, 3))
+                pose_state, p_out, R_out = f.pose_path(applied_p, s.R_d), np.empty(3), np.empty((3, 3))
             else:
                 pose_state = p_out = R_out = None
             if stiffness_pending:
@@ -283,16 +291,18 @@ class CompiledCycle:
             return None
         # a plain cycle: the next ones may go through lane_step with these arguments (see the module doc;
         # features None already means no null space, joint-limit avoidance or filter transition)
-        if (features is None and code != 11 and not blend and not (law.needs_elbow and s.elbow is not None)
-                and p_d is s.p_d):
+        if (features is None and code != 11 and not blend and not (law.needs_elbow and elbow is not None)
+                and p_d is applied_p):
             self._lane_code, self._lane_args = code, rest
             self._lane_pin = 2 if (law.needs_inertia or law.needs_nle) else 0 if fk else 1
             self.lane_generation = s.lane_generation
+            self.lane_writes = SET_UP_WRITES[0]
+            self._lane_set_up = (applied_p, s.R_d, target, s.error_frame, law, g, lim, s.active, s.check_conditioning)
         else:
             self.lane_generation = -1
         clamped, sat, rate, jl_mask, flags = r
         f.last_cycle_time = t                   # (CommandFilter.elapsed: the cycle ran)
-        if p_d is not s.p_d:                    # law (2)'s target step (above): commit it with its q_d
+        if p_d is not applied_p:                # law (2)'s target step (above): commit it with its q_d
             f.commit_pose(s_p, s_R)
             s.p_d, s.R_d = p_d, R_d
             s._target_version += 1
@@ -327,8 +337,8 @@ class CompiledCycle:
         st.time = t
         st.mode, st.reason = 'servo', ''
         st.error_clamped = bool(clamped)
-        if law.needs_elbow and s.elbow is not None:
-            es = s.elbow.status
+        if law.needs_elbow and elbow is not None:
+            es = elbow.status
             _, es.elbow_offset, es.reference_offset = self._elbow_out.tolist()
             es.ok, es.reason = True, ''
             st.self_motion = es
@@ -347,9 +357,15 @@ class CompiledCycle:
     def lane_step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
         """The armed plain cycle again with this (q rad, qdot rad/s, t s): the command, or None (the caller
         runs :meth:`step`'s path). Only while ``lane_generation`` equals the servo's (servo.step checks)."""
+        s = self.servo
+        # (what the arguments were built from, unless a caller assigned it since: servo.p_d = p ...)
+        p_d, R_d, target, frame, law, g, lim, active, check = self._lane_set_up
+        if (s.p_d is not p_d or s.R_d is not R_d or s.elbow_target is not target or s.error_frame is not frame
+                or s.law is not law or s.gains is not g or s.limits is not lim or s.active is not active
+                or s.check_conditioning is not check):
+            return None
         if not self._usable(q, qdot, t, state_time, received_time):
             return None
-        s = self.servo
         mode = self._lane_pin
         if mode == 2:
             pin.computeAllTerms(self._model, self._data, q, qdot)

@@ -27,6 +27,7 @@ from .parameters import PARAMETERS
 from .pose_error import clamp_error
 from .robot_model import Kinematics, RobotModel
 from .self_motion import SelfMotionStatus
+from .set_up_writes import CountsWrites
 
 #: Smallest modal omega^2 ((rad/s)^2) dynamic damping uses for directions the stiffness does not
 #: reach (the self-motion when the augmented row is unavailable): ~0.5 Hz.
@@ -34,7 +35,7 @@ NULL_MODE_OMEGA2 = (2 * np.pi * 0.5) ** 2
 
 
 @dataclass
-class Gains:
+class Gains(CountsWrites):
     """Servo gains (SI). Kp is 6x6 in the error frame; kv is per joint (Nm s/rad)."""
 
     Kp: np.ndarray
@@ -48,7 +49,7 @@ class Gains:
 
 
 @dataclass
-class Limits:
+class Limits(CountsWrites):
     """Limits shared by every law of one servo: torque (Nm), torque rate (Nm/s, inf = off), error norms."""
 
     torque: np.ndarray

@@ -24,6 +24,7 @@ from scipy.linalg import lapack
 
 from ..errors import InputError
 from .parameters import PARAMETERS
+from .set_up_writes import counts_calls
 
 #: the null-space term is dropped when the smallest squared Cholesky pivot of J M^-1 J^T is below this
 #: times the largest (a lower bound of its condition number above 1 / this)
@@ -53,6 +54,7 @@ class NullSpaceStiffness:
         self.tau = np.zeros(n)
         self._t0 = np.zeros(n)
 
+    @counts_calls
     def configure(self, stiffness=None, damping=None, rest=None, rest_is_start=None) -> None:
         """Set K_ns (Nm/rad), D_ns (Nm s/rad) (one or n values, the table's ranges), the rest posture
         (rad, one or n values; it applies unless ``rest_is_start``) and/or ``rest_is_start`` (True: the
