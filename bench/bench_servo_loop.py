@@ -61,6 +61,11 @@ nothing and prints the tables again, the rounds of several files pooled. Under t
 block, the missed-cycles goal is also read from the bootstrap interval (met / missed / undecided at
 this length), and the echo's interval against itself says whether the run is long enough to tell a
 1.5x difference at all: at ~0.01 % missed (rt) that takes far more than the default 4 x 5 s.
+Then the ratios again over the rounds whose every run had little host steal time (``--max-steal-us``,
+default 5 us per cycle, 0.5 % of a CPU; /proc/stat): CPU time the hypervisor gave to other guests falls on one run
+and not on its partners, and the runs with most of it missed most (a 30 s run with 17 us of steal
+per cycle missed 0.77 % against the same column's 0.11-0.30 % in quiet rounds). All rounds stay
+the acceptance statistic; the undisturbed rounds show what the servo's own code costs.
 
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,
@@ -658,6 +663,9 @@ def main() -> int:
                         'node with stage timers (bench/servo_profile_node.py) in the loop, --rounds runs per mode')
     parser.add_argument('--baseline', metavar='DIR', help='also run the servo node of the checkout in DIR (e.g. '
                         '`git archive <commit> | tar -x -C DIR`), interleaved with the others: before vs after')
+    parser.add_argument('--max-steal-us', type=float, default=MAX_STEAL_US, metavar='US',
+                        help='the acceptance block also gives the ratios over the rounds whose every run had at most '
+                        'this much host steal time per cycle (us, all CPUs; default %(default)s)')
     parser.add_argument('--load-hogs', type=int, default=0, metavar='N',
                         help='a controlled load: N busy-loop processes (normal scheduling, not pinned) running for '
                         'the whole bench, the same for every column (default 0)')
@@ -755,6 +763,51 @@ def decision_lines(servo: tuple, control: Optional[tuple], label: str) -> list:
             verdict = (f'[{lo:.2f}, {hi:.2f}], not inside [{1 / GOAL_RATIO_MISSED:.2f}, {GOAL_RATIO_MISSED}]: '
                        'too short to tell a 1.5x difference')
         lines.append(f'    the echo against itself (echo2/echo) for comparison: {verdict}')
+    return lines
+
+
+#: us of host steal time per cycle (all CPUs) above which a run counts as disturbed from outside (--max-steal-us):
+#: 0.5 % of one CPU; /proc/stat counts in 10 ms ticks, 0.33 us per cycle of a 30 s run
+MAX_STEAL_US = 5.0
+
+
+def undisturbed_rounds(columns: list, limit_us: float) -> Optional[tuple]:
+    """(kept, left_out) of the rounds of ``columns`` (one list of runs per column, round k at index k):
+    kept are the round indices in which every run's host steal time per cycle was <= ``limit_us``;
+    left_out names the others with their most stolen run. Steal is CPU time that the hypervisor gave
+    to other guests: a disturbance from outside the machine that falls on one run and not on its
+    partners of the round, so the whole round goes. None: the runs have no steal figures."""
+    rounds = min(len(c) for c in columns)
+    steal = [[float(c[k].get('steal_us', float('nan'))) for c in columns] for k in range(rounds)]
+    if not any(np.isfinite(v) for row in steal for v in row):
+        return None
+    kept, left_out = [], []
+    for k, row in enumerate(steal):
+        if all(np.isfinite(v) and v <= limit_us for v in row):
+            kept.append(k)
+        else:
+            left_out.append((k, max(v if np.isfinite(v) else float('inf') for v in row)))
+    return kept, left_out
+
+
+def undisturbed_lines(a: list, floor: list, columns: list, limit_us: float, label: str) -> list:
+    """The servo/floor ratios again over the rounds that :func:`undisturbed_rounds` keeps."""
+    found = undisturbed_rounds(columns, limit_us)
+    if found is None:
+        return ['    (no host steal figures in these runs: rounds not sorted by disturbance)']
+    kept, left_out = found
+    named = ', '.join(f'{k + 1} ({worst:.1f} us)' if np.isfinite(worst) else f'{k + 1} (no figure)'
+                      for k, worst in left_out) or 'none'
+    lines = [f'    rounds whose every run had host steal <= {limit_us:g} us per cycle (--max-steal-us): '
+             f'{len(kept)} of {len(kept) + len(left_out)}; left out: {named}']
+    if len(kept) < 2:
+        return lines + ['    (fewer than 2 such rounds: no ratio over them)']
+    a_kept, f_kept = [a[k] for k in kept], [floor[k] for k in kept]
+    missed = safe_ratio(missed_fraction(a_kept), missed_fraction(f_kept))
+    p99 = safe_ratio(pooled_p99(a_kept), pooled_p99(f_kept))
+    lo, hi = bootstrap_interval(a_kept, f_kept, missed_fraction)
+    lines.append(f'    over those rounds: servo/{label} missed {missed:.2f}, p99 {p99:.2f}; missed cycles, from the '
+                 f'interval: {interval_decision(lo, hi, GOAL_RATIO_MISSED)}')
     return lines
 
 
@@ -894,6 +947,9 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
                                                                    'echo2/echo')
                         lines += control_lines
                     for line in lines + decision_lines(servo_interval, control, label):
+                        print(line)
+                    for line in undisturbed_lines(a, floor, [runs[(mode, p, tr)] for p in partners],
+                                                  args.max_steal_us, label):
                         print(line)
                 if 'echo_busy' in partners:
                     b = results[(mode, 'echo_busy', tr)]

@@ -106,3 +106,26 @@ def test_steal_time_reads_proc_stat_and_only_grows():
     assert fields[0] == 'cpu' and len(fields) >= 9
     read_between = int(fields[8]) * 1_000_000_000 // os.sysconf('SC_CLK_TCK')
     assert 0 <= first <= read_between <= loop.steal_ns()
+
+
+def test_rounds_with_host_steal_are_left_out_whole():
+    def stolen(missed, steal):
+        r = run(missed, 1000)
+        r['steal_us'] = steal
+        return r
+    echo = [stolen(1, 0.5), stolen(9, 12.0), stolen(1, 1.0), stolen(2, 0.2)]
+    servo = [stolen(2, 0.4), stolen(1, 0.3), stolen(30, 3.5), stolen(1, 3.0)]
+    echo2 = [stolen(1, 0.1), stolen(1, 0.2), stolen(1, 0.9), stolen(2, np.nan)]
+    kept, left_out = loop.undisturbed_rounds([echo, servo, echo2], 3.0)
+    # round 2: echo 12 us; round 3: servo 3.5 us; round 4: echo2 has no figure (unreadable counts as disturbed)
+    assert kept == [0]
+    assert [k for k, _ in left_out] == [1, 2, 3]
+    assert left_out[0][1] == 12.0 and left_out[1][1] == 3.5 and left_out[2][1] == float('inf')
+    kept, _ = loop.undisturbed_rounds([echo, servo], 3.0)   # 3.0 itself is kept
+    assert kept == [0, 3]
+    floor = [[e, e2] for e, e2 in zip(echo, echo2)]
+    lines = loop.undisturbed_lines(servo, floor, [echo, servo], 3.0, 'floor')
+    assert '2 of 4; left out: 2 (12.0 us), 3 (3.5 us)' in lines[0]
+    # rounds 1 and 4: servo (2 + 1) / 2000 against the floor (1 + 1 + 2 + 2) / 4000
+    assert 'servo/floor missed 1.00,' in lines[1]
+    assert loop.undisturbed_rounds([[run(1, 10)], [run(2, 10)]], 3.0) is None    # runs saved without steal
