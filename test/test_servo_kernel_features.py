@@ -53,11 +53,17 @@ def _features(rng, servo, setup):
 
 
 def _tolerance(ref, q, qdot):
+    """1e-12 of the torque, plus the null-space term's rounding: the projection subtracts
+    J^T (J M^-1 J^T)^-1 J M^-1 tau_0, a term of tau_0's size, so two factorisations differ by ~1e-11 of
+    tau_0 where J M^-1 J^T is well conditioned and by up to ~5 eps cond(J M^-1 J^T) of it near a
+    singularity (the term is dropped only beyond a squared pivot ratio of 1e-10, cond ~1e10)."""
     ns = ref.null_space
     if not ns.active or ns.rest is None:
         return 1e-12 * np.abs(ref.tau).max()
     t0 = np.abs(ns.stiffness * (ns.rest - q) - ns.damping * np.nan_to_num(qdot)).max()
-    return 1e-12 * np.abs(ref.tau).max() + 1e-11 * t0
+    J, M = ref.kin.J, ref.kin.M
+    cond = np.linalg.cond(J @ np.linalg.solve(M, J.T)) if M is not None else 1.0
+    return 1e-12 * np.abs(ref.tau).max() + max(1e-11, 5 * np.finfo(float).eps * cond) * t0
 
 
 #: rad: a rotation error this close to pi may take the Python path (the kernel's own bound is about 3.5e-3)
