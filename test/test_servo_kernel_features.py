@@ -256,6 +256,23 @@ def test_no_per_cycle_feature_gate_every_feature_runs_compiled(arm):
 
 
 #: setters called between steady cycles, each with random valid values (rng, n) -> (method, args)
+def _lane_servos(setup, law: str, seed: int, filters_off: bool):
+    """(compiled servo, reference servo, q0, kinematics at q0) of the steady-lane tests, both with a target
+    2 cm off the tool at figure3; ``filters_off``: every later target and stiffness applies at once."""
+    fast, ref = (_configure(np.random.default_rng(seed), setup, law, f, 'compiled' if f else 'python')
+                 for f in (True, False))
+    if filters_off:
+        for s in (fast, ref):
+            s.set_target_filter(time_constant=0.0, velocity_limit=math.inf, angular_velocity_limit=math.inf)
+            s.set_stiffness_filter(time_constant=0.0, rate_limit=math.inf, rotational_rate_limit=math.inf)
+    q0 = setup.configurations['figure3']
+    kin = Kinematics(setup.robot)
+    kin.update(q0)
+    for s in (fast, ref):
+        s.set_target(kin.p + 0.02, kin.R)
+    return fast, ref, q0, kin
+
+
 _LANE_SETTERS = {
     'set_stiffness': lambda rng, n: (np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)]),),
     'set_joint_damping': lambda rng, n: (rng.uniform(0, 600, n),),
@@ -285,16 +302,7 @@ def test_steady_lane_follows_every_setter(arm, law):
     setup = ARMS[arm]
     n = setup.robot.nv
     rng = np.random.default_rng(17)
-    fast, ref = (_configure(np.random.default_rng(5), setup, law, f, 'compiled' if f else 'python')
-                 for f in (True, False))
-    for s in (fast, ref):                 # the filters off: every target applies at once (plain cycles)
-        s.set_target_filter(time_constant=0.0, velocity_limit=math.inf, angular_velocity_limit=math.inf)
-        s.set_stiffness_filter(time_constant=0.0, rate_limit=math.inf, rotational_rate_limit=math.inf)
-    q0 = setup.configurations['figure3']
-    kin = Kinematics(setup.robot)
-    kin.update(q0)
-    for s in (fast, ref):
-        s.set_target(kin.p + 0.02, kin.R)
+    fast, ref, q0, kin = _lane_servos(setup, law, 5, filters_off=True)
     names = sorted(_LANE_SETTERS)
     t, after_setter, lane_before = 0.0, False, 0
     for k in range(300):
@@ -363,13 +371,7 @@ def test_steady_lane_follows_a_callers_own_assignments(arm, law):
     setup = ARMS[arm]
     n = setup.robot.nv
     rng = np.random.default_rng(23)
-    fast, ref = (_configure(np.random.default_rng(8), setup, law, f, 'compiled' if f else 'python')
-                 for f in (True, False))
-    q0 = setup.configurations['figure3']
-    kin = Kinematics(setup.robot)
-    kin.update(q0)
-    for s in (fast, ref):
-        s.set_target(kin.p + 0.02, kin.R)
+    fast, ref, q0, _ = _lane_servos(setup, law, 8, filters_off=False)
     names = sorted(_LANE_ASSIGNMENTS)
     t, after, lane_before, lane_after_assignment = 0.0, None, 0, []
     for k in range(300):
