@@ -255,7 +255,6 @@ def test_no_per_cycle_feature_gate_every_feature_runs_compiled(arm):
     assert s.command_filter.p_c is not None               # still in transition: filtered in C
 
 
-#: setters called between steady cycles, each with random valid values (rng, n) -> (method, args)
 def _lane_servos(setup, law: str, seed: int, filters_off: bool):
     """(compiled servo, reference servo, q0, kinematics at q0) of the steady-lane tests, both with a target
     2 cm off the tool at figure3; ``filters_off``: every later target and stiffness applies at once."""
@@ -273,6 +272,7 @@ def _lane_servos(setup, law: str, seed: int, filters_off: bool):
     return fast, ref, q0, kin
 
 
+#: setters called between steady cycles, each with random valid values (rng, n) -> (method, args)
 _LANE_SETTERS = {
     'set_stiffness': lambda rng, n: (np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)]),),
     'set_joint_damping': lambda rng, n: (rng.uniform(0, 600, n),),
@@ -340,7 +340,7 @@ def test_steady_lane_follows_every_setter(arm, law):
 
 
 #: a caller's own assignments that bypass the setters: (what, value maker); each must re-arm the lane as a
-#: setter does (set_up_writes.CountsWrites, servo._set_up_attribute)
+#: setter does (set_up_writes and the identity checks of kernel.CompiledCycle.lane_step)
 _LANE_ASSIGNMENTS = {
     'gains.Kp': lambda rng, n, s: np.diag(np.r_[rng.uniform(500, 20000, 3), rng.uniform(50, 2000, 3)]),
     'gains.kv': lambda rng, n, s: rng.uniform(0, 600, n),

@@ -213,7 +213,7 @@ class CompiledCycle:
             return None
         s = self.servo
         law = s.law
-        applied_p, elbow = s.p_d, s.elbow      # (each read once: the servo's set-up attributes are properties)
+        applied_p, elbow = s.p_d, s.elbow      # (each read once)
         if applied_p is None or (elbow is not None and s.elbow_target is None) or s.check_conditioning:
             return None
         code = LAW_CODES[law.name]
@@ -356,12 +356,15 @@ class CompiledCycle:
 
     def lane_step(self, q, qdot, t: float, state_time: Optional[float], received_time: Optional[float]):
         """The armed plain cycle again with this (q rad, qdot rad/s, t s): the command, or None (the caller
-        runs :meth:`step`'s path). Only while ``lane_generation`` equals the servo's (servo.step checks)."""
+        runs :meth:`step`'s path). Only while ``lane_generation`` equals the servo's (servo.step checks);
+        None as well once the set-up changed around the setters (see the module doc)."""
         s = self.servo
-        # (what the arguments were built from, unless a caller assigned it since: servo.p_d = p ...)
+        # (what the arguments were built from, unless a caller changed it since: servo.gains.Kp = K,
+        # servo.p_d = p ...)
         p_d, R_d, target, frame, law, g, lim, active, check = self._lane_set_up
-        if (s.p_d is not p_d or s.R_d is not R_d or s.elbow_target is not target or s.error_frame is not frame
-                or s.law is not law or s.gains is not g or s.limits is not lim or s.active is not active
+        if (self.lane_writes != SET_UP_WRITES[0] or s.p_d is not p_d or s.R_d is not R_d
+                or s.elbow_target is not target or s.error_frame is not frame or s.law is not law
+                or s.gains is not g or s.limits is not lim or s.active is not active
                 or s.check_conditioning is not check):
             return None
         if not self._usable(q, qdot, t, state_time, received_time):

@@ -32,7 +32,6 @@ from .null_space import NullSpaceStiffness
 from .pose_error import FRAMES, pose_error
 from .robot_model import Kinematics, RobotModel, transform
 from .self_motion import ElbowAngle, SelfMotionStatus, wrap_angle
-from .set_up_writes import COUNT as SET_UP_WRITES
 
 
 
@@ -653,7 +652,7 @@ class CartesianStiffnessServo:
         """
         compiled = self._compiled
         if compiled is not None:
-            if compiled.lane_generation == self.lane_generation and compiled.lane_writes == SET_UP_WRITES[0]:
+            if compiled.lane_generation == self.lane_generation:
                 tau = compiled.lane_step(q, qdot, t, state_time, received_time)   # (the steady lane)
                 if tau is not None:
                     return tau
