@@ -67,6 +67,17 @@ and not on its partners, and the runs with most of it missed most (a 30 s run wi
 per cycle missed 0.77 % against the same column's 0.11-0.30 % in quiet rounds). All rounds stay
 the acceptance statistic; the undisturbed rounds show what the servo's own code costs.
 
+``--shared-loop``: the columns interleaved second by second instead of run by run. Each round is one
+run of one sim (bench/shared_loop_sim.py) serving every column in turn for ``--segment-s`` (default
+1 s; columns 0 1 2, then 0 2 1, ...), each column's node on topics of its own (/<column>/joint_states,
+/<column>/effort_controller/commands), all of them alive for the whole run: a burst of host steal or of
+another process's work then falls on every column alike instead of on the run it happened to hit.
+The states of a segment count for the column served (``--segment-skip-ms``: less its first MS); CPU
+and wake-ups per cycle are each process's over the window per state it was served, steal is the
+run's. The servo there runs with stale_timeout SHARED_STALE_TIMEOUT_S, so that its watchdog does not
+command the fallback at 200 Hz while it waits (its cycle only compares a stamp's age with it: the same
+work whatever the value).
+
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,
 limits+checks, serialise, write, other). ``--baseline DIR``: also the servo node of another
@@ -114,6 +125,8 @@ PARTNERS = {
     'profiled_baseline': [str(REPO / 'bench' / 'servo_profile_node.py')],
 }
 ECHOES = ('echo', 'echo2')
+#: the partners --shared-loop can serve in turn (their topics remapped to /<partner>/...)
+SHARED_PARTNERS = ('echo', 'echo2', 'echo_busy', 'servo')
 #: the bootstrap over rounds: resamples, interval
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_LEVEL = 0.9
@@ -227,9 +240,11 @@ def load_runs(paths: list) -> tuple:
     algorithms = sorted({m['algorithm'] for m in metas})
     busy = sorted({tuple(m['echo_busy_us']) for m in metas if m.get('echo_busy_us')})
     bases = sorted({m['baseline'] for m in metas if m.get('baseline')})
+    shared = sorted({m.get('shared_loop') or 0.0 for m in metas})
     meta = {'seconds': seconds[0] if len(seconds) == 1 else float('nan'), 'algorithm': '/'.join(algorithms),
             'echo_busy_us': busy[0] if len(busy) == 1 else None,
             'baseline': ', '.join(bases) or 'the saved runs\' baseline',
+            'shared_loop': shared[0] if len(shared) == 1 else float('nan'),
             'load': '; '.join(f'{p}: {m.get("load", "?")}' for p, m in zip(paths, metas)),
             'modes': list(dict.fromkeys(k[0] for k in runs)), 'partners': list(dict.fromkeys(k[1] for k in runs)),
             'transports': list(dict.fromkeys(k[2] for k in runs)), 'left_out': sorted(left_out)}
@@ -335,8 +350,9 @@ def runner_ready_mark() -> str:
 LOOP_CHILDREN: list = []
 
 
-def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, progress: str) -> dict:
-    """One closed loop (torque_arm_sim + ``partner``, both on ``transport``); the sim's latency counters."""
+def node_envs(mode: str, args: argparse.Namespace) -> tuple:
+    """(the sim's, the partners') environment of one loop run: a random ROS_DOMAIN_ID, the DDS
+    configuration, this checkout on PYTHONPATH, ``mode``'s real-time settings and pinning."""
     env = dict(os.environ)
     for key in runner.REAL_TIME_ENV_VARS:
         env.pop(key, None)
@@ -346,18 +362,64 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     # both backends on loopback (the dds default; rmw reads it too), or --dds-config
     env['CYCLONEDDS_URI'] = 'file://' + str(args.dds_config.resolve()) if args.dds_config else LOOPBACK_URI
     env['PYTHONPATH'] = str(REPO) + os.pathsep + env.get('PYTHONPATH', '')
+    sim_env, other_env = dict(env), dict(env)
+    if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner(s) on the last
+        cpus = sorted(os.sched_getaffinity(0))
+        sim_env[runner.AFFINITY_ENV_VAR], other_env[runner.AFFINITY_ENV_VAR] = str(cpus[0]), str(cpus[-1])
+    return sim_env, other_env
+
+
+def open_logs(out_dir: str, names) -> dict:
+    """{name: a log file in out_dir} for the node processes' stdout and stderr."""
+    # streamed: the children's live stdout/stderr, read back after the run (not an output file)
+    return {name: open(os.path.join(out_dir, f'{name}.log'), 'w+') for name in names}
+
+
+def wait_started(procs: dict, logs: dict, timeout_s: float = 120.0) -> None:
+    """Until every process of {name: Popen} has logged that its node is built (run_node's ready mark),
+    one of them has exited, or ``timeout_s`` (start-up: imports, discovery, on a loaded machine)."""
+    def started(name: str) -> bool:
+        with open(logs[name].name) as fh:
+            return runner_ready_mark() in fh.read()
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not all(started(n) for n in procs):
+        time.sleep(0.2)
+        if any(p.poll() is not None for p in procs.values()):
+            break
+
+
+def stop_nodes(nodes: list) -> tuple:
+    """Stop (name, process, log file) in that order (SIGTERM, then SIGKILL after 20 s); (errors, notes):
+    the exit errors with the log's tail, and the real-time settings the nodes refused (by variable)."""
+    errors, notes = [], set()
+    for name, proc, log in nodes:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.seek(0)
+        text = log.read()
+        log.close()
+        if proc.returncode != 0:
+            errors.append(f'{name} exited with {proc.returncode}: {text[-2000:]}')
+        notes.update(line.split(']: ', 1)[-1] for line in text.splitlines()   # refusals name the variable
+                     if any(f']: {var}=' in line for var in runner.REAL_TIME_ENV_VARS))
+    return errors, notes
+
+
+def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, progress: str) -> dict:
+    """One closed loop (torque_arm_sim + ``partner``, both on ``transport``); the sim's latency counters."""
+    sim_env, other_env = node_envs(mode, args)
     out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_')
     lat_file = os.path.join(out_dir, 'latency.npz')
-    sim_env, other_env = dict(env), dict(env)
     if partner in ('baseline', 'profiled_baseline'):
         other_env['PYTHONPATH'] = str(Path(args.baseline).resolve()) + os.pathsep + os.environ.get('PYTHONPATH', '')
     if partner == 'profiled_baseline':
         other_env['VSA_CUBEBOT_PROFILE_TREE'] = str(Path(args.baseline).resolve())
-    if mode == 'rt_pinned':        # one CPU each: the sim on the first, the partner on the last
-        cpus = sorted(os.sched_getaffinity(0))
-        sim_env[runner.AFFINITY_ENV_VAR], other_env[runner.AFFINITY_ENV_VAR] = str(cpus[0]), str(cpus[-1])
-    # streamed: the children's live stdout/stderr, read back after the run (not an output file)
-    logs = {name: open(os.path.join(out_dir, f'{name}.log'), 'w+') for name in ('sim', 'other')}
+    logs = open_logs(out_dir, ('sim', 'other'))
     sim = subprocess.Popen([sys.executable, '-m', 'vsa_cubebot_control.nodes.torque_arm_sim', '--transport', transport,
                             '--ros-args', '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0'],
                            env=sim_env, cwd=REPO, stdout=logs['sim'], stderr=subprocess.STDOUT, text=True)
@@ -376,17 +438,10 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     other = subprocess.Popen([sys.executable] + cmd, env=other_env, cwd=tree, stdout=logs['other'],
                              stderr=subprocess.STDOUT, text=True)
     LOOP_CHILDREN[:] = [sim, other]          # (killed by main() if the bench is stopped mid-run)
-    print(f'{progress} {mode:9s} {partner:5s} {transport:3s}: domain {env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
+    print(f'{progress} {mode:9s} {partner:5s} {transport:3s}: domain {sim_env["ROS_DOMAIN_ID"]}, start-up + 1 s warm-up + '
           f'{args.seconds:.0f} s ...', end='', flush=True)
 
-    def started(name: str) -> bool:
-        with open(logs[name].name) as fh:
-            return runner_ready_mark() in fh.read()
-    deadline = time.monotonic() + 120.0          # start-up (imports, discovery) on a loaded machine
-    while time.monotonic() < deadline and not (started('sim') and started('other')):
-        time.sleep(0.2)
-        if sim.poll() is not None or other.poll() is not None:
-            break
+    wait_started({'sim': sim, 'other': other}, logs)
     cpu = {}
     time.sleep(2.5)                                          # discovery + the sim's 1 s warm-up
     if sim.poll() is None and other.poll() is None:
@@ -406,24 +461,9 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
                'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
                'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
     stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
-    errors, notes = [], set()
     # the sim (which does the bookkeeping) stops first: stopping the servo first left the sim counting
     # ~100-250 unanswered states during the servo's shutdown, 1-2 % of a 10 s run
-    for name, proc, log in (('sim', sim, logs['sim']), (partner, other, logs['other'])):
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.seek(0)
-        text = log.read()
-        log.close()
-        if proc.returncode != 0:
-            errors.append(f'{name} exited with {proc.returncode}: {text[-2000:]}')
-        notes.update(line.split(']: ', 1)[-1] for line in text.splitlines()   # refusals name the variable
-                     if any(f']: {var}=' in line for var in runner.REAL_TIME_ENV_VARS))
+    errors, notes = stop_nodes([('sim', sim, logs['sim']), (partner, other, logs['other'])])
     if errors or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written')
     with np.load(lat_file) as archive:
@@ -451,6 +491,144 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
     print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
     raw['notes'] = notes
     return raw
+
+
+#: --shared-loop: each partner's topics, /<partner>/..., as bench/shared_loop_sim.py serves them
+SHARED_TOPICS = ('/joint_states', '/effort_controller/commands')
+#: --shared-loop: the servo's stale_timeout (s) there: while another partner is served, its joint
+#: states stop, and the watchdog (period stale_timeout / 10, 5 ms by default) would command the fallback
+#: at 200 Hz on the CPU the served partner runs on. Its cycle does the same work whatever the value (one
+#: comparison of the state's age; the watchdog timer is reset on every state whatever its period)
+SHARED_STALE_TIMEOUT_S = 3600.0
+#: --shared-loop: the longest run (s, all partners), well within the sim's LATENCY_CAPACITY stamps at 1 kHz
+SHARED_MAX_SECONDS = 180.0
+
+
+def run_shared_loop(partners: list, mode: str, transport: str, args: argparse.Namespace, progress: str) -> dict:
+    """One sim (bench/shared_loop_sim.py) serving all ``partners`` in turn, ``args.segment_s`` each, for
+    ``args.seconds`` per partner; {partner: figures as :func:`run_loop` gives them}, from
+    :func:`split_shared_run`. Every partner process lives for the whole run; CPU, wake-ups and steal are
+    read over the same window for all of them."""
+    sim_env, other_env = node_envs(mode, args)
+    out_dir = tempfile.mkdtemp(prefix='bench_servo_loop_shared_')
+    lat_file = os.path.join(out_dir, 'latency.npz')
+    names = ['sim'] + list(partners)
+    logs = open_logs(out_dir, names)
+    listing = '[' + ','.join(f"'{p}'" for p in partners) + ']'
+    procs = {'sim': subprocess.Popen(
+        [sys.executable, str(REPO / 'bench' / 'shared_loop_sim.py'), '--transport', transport, '--ros-args',
+         '-p', f'latency_file:={lat_file}', '-p', 'latency_skip_s:=1.0', '-p', f'partners:={listing}',
+         '-p', f'segment_s:={args.segment_s}'],
+        env=sim_env, cwd=REPO, stdout=logs['sim'], stderr=subprocess.STDOUT, text=True)}
+    for partner in partners:
+        if partner not in SHARED_PARTNERS:
+            raise SystemExit(f'--shared-loop serves {", ".join(SHARED_PARTNERS)}, not {partner}')
+        cmd = PARTNERS[partner] + ['--transport', transport, '--ros-args', '-r', f'__node:=loop_{partner}']
+        cmd += [a for topic in SHARED_TOPICS for a in ('-r', f'{topic}:=/{partner}{topic}')]
+        if partner == 'echo_busy':
+            before, after = args.echo_busy_us
+            cmd += ['-p', f'busy_us:={before}', '-p', f'busy_after_us:={after}']
+        elif partner not in ECHOES:
+            params = [f'algorithm:={args.algorithm}', f'stale_timeout:={SHARED_STALE_TIMEOUT_S}', *args.servo_param]
+            cmd += [a for p in params for a in ('-p', p)]
+        procs[partner] = subprocess.Popen([sys.executable] + cmd, env=other_env, cwd=REPO, stdout=logs[partner],
+                                          stderr=subprocess.STDOUT, text=True)
+    LOOP_CHILDREN[:] = list(procs.values())
+    total = args.seconds * len(partners)
+    print(f'{progress} {mode:9s} shared {"+".join(partners)} {transport:3s}: domain {sim_env["ROS_DOMAIN_ID"]}, '
+          f'start-up + 1 s warm-up + {total:.0f} s ({args.segment_s:g} s each in turn) ...', end='', flush=True)
+
+    def alive() -> bool:
+        return all(p.poll() is None for p in procs.values())
+    wait_started(procs, logs)
+    # discovery + warm-up; then a whole number of rotations (each partner once per K segments) from here
+    time.sleep(2.5 + len(partners) * args.segment_s)
+    window = cpu = None
+    if alive():
+        t0, w0_ns = time.monotonic(), time.time_ns()
+        c0 = {n: cpu_ns(p.pid) for n, p in procs.items()}
+        x0 = {n: context_switches(p.pid) for n, p in procs.items()}
+        st0 = steal_ns()
+        end = t0 + total
+        while time.monotonic() < end and alive():
+            time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+        st1 = steal_ns()
+        window = (w0_ns, time.time_ns())
+        cpu = {'cpu_ns': {n: cpu_ns(p.pid) - c0[n] for n, p in procs.items()},
+               'wakeups': {n: context_switches(p.pid) - x0[n] for n, p in procs.items()},
+               'steal_ns': st1 - st0 if min(st0, st1) >= 0 else float('nan')}
+    errors, notes = stop_nodes([(name, procs[name], logs[name]) for name in names])   # the sim first
+    if errors or window is None or not os.path.exists(lat_file):
+        raise SystemExit('\n'.join(errors) or 'no latency file written (a node stopped before the window)')
+    with np.load(lat_file) as archive:
+        record = dict(archive)
+    shutil.rmtree(out_dir, ignore_errors=True)
+    split = split_shared_run(record, window, args.segment_skip_ms * 1_000_000)
+    cycles = sum(split[p]['served'] for p in partners)
+    for partner in partners:
+        r = split[partner]
+        served = max(r['served'], 1)
+        r['cpu_us'] = cpu['cpu_ns'][partner] / served * 1e-3
+        r['main_cpu_us'] = float('nan')         # (the thread's CPU is read per run, not per segment)
+        r['wakeups'] = cpu['wakeups'][partner] / served
+        r['sim_cpu_us'] = cpu['cpu_ns']['sim'] / max(cycles, 1) * 1e-3
+        r['sim_wakeups'] = cpu['wakeups']['sim'] / max(cycles, 1)
+        r['steal_us'] = cpu['steal_ns'] / max(cycles, 1) * 1e-3
+        r['notes'] = notes
+    print(' ' + ', '.join(f'{p} {split[p]["checked"]} cycles {100.0 * split[p]["missed"] / max(split[p]["checked"], 1):.3f} %'
+                          for p in partners) + ' missed', flush=True)
+    return split
+
+
+def split_shared_run(record: dict, window: tuple, skip_ns: int) -> dict:
+    """{partner: figures} of one shared run (the latency file of bench/shared_loop_sim.py): every state
+    stamped inside ``window`` (wall ns) belongs to the partner served at that time; the first ``skip_ns``
+    of each segment are left out (a partner's first states after its idle wait). A state is missed
+    when no command computed from it or from a newer state of the same partner arrived within the
+    deadline, as the sim counts it; latency samples go with the state they answer."""
+    for key in ('published_ns', 'latency_ns', 'latency_source_ns', 'segment_start_ns', 'segment_partner', 'partners'):
+        if key not in record:
+            raise SystemExit(f'the shared sim\'s latency file has no {key!r}')
+    capacity = int(record['capacity'])
+    if max(record['published_ns'].size, record['latency_ns'].size, record['segment_start_ns'].size) >= capacity:
+        raise SystemExit(f'the shared sim kept only its first {capacity} stamps: a shorter run (--seconds) is needed')
+    partners = [str(p) for p in record['partners']]
+    deadline = int(record['deadline_ns'])
+    starts, owner = record['segment_start_ns'].astype(np.int64), record['segment_partner'].astype(np.int64)
+
+    def segment_of(stamps: np.ndarray) -> np.ndarray:
+        return np.searchsorted(starts, stamps, side='right') - 1          # -1: before the first switch
+
+    lo, hi = window
+    states = record['published_ns'].astype(np.int64)
+    states = states[(states >= lo) & (states <= hi - deadline)]       # (each one had its whole deadline)
+    seg = segment_of(states)
+    states, seg = states[seg >= 0], seg[seg >= 0]
+    served_by = owner[seg]
+    warm = states - starts[seg] >= skip_ns
+    source = record['latency_source_ns'].astype(np.int64)
+    arrival = source + record['latency_ns'].astype(np.int64)
+    src_seg = segment_of(source)
+    out = {}
+    for k, partner in enumerate(partners):
+        mine = (src_seg >= 0) & (owner[np.maximum(src_seg, 0)] == k)
+        order = np.argsort(source[mine], kind='stable')
+        src, arr = source[mine][order], arrival[mine][order]
+        first_answer = np.minimum.accumulate(arr[::-1])[::-1] if arr.size else arr   # earliest by source >= s
+        counted = states[(served_by == k) & warm]
+        at = np.searchsorted(src, counted, side='left')
+        answered = np.where(at < src.size, first_answer[np.minimum(at, max(src.size - 1, 0))] if src.size else 0,
+                            np.iinfo(np.int64).max)
+        late = answered - counted > deadline
+        counted_set = np.isin(src, counted)
+        out[partner] = {'latency_ns': (arr - src)[counted_set], 'missed': int(late.sum()),
+                        'missed_stamps_ns': counted[late], 'checked': int(counted.size),
+                        'served': int(np.count_nonzero(served_by == k)),
+                        'overruns': int(record['overruns']), 'stale_steps': int(record['stale_steps']),
+                        'stale_checked': int(record['stale_checked']), 'late_ticks': int(record['late_ticks']),
+                        'ticks': int(record['ticks']), 'first_counted_ns': int(lo),
+                        'idle_commands': int(record['idle_commands'][k]) if 'idle_commands' in record else -1}
+    return out
 
 
 def stall_sizes(missed_stamps_ns) -> list:
@@ -663,6 +841,15 @@ def main() -> int:
                         'node with stage timers (bench/servo_profile_node.py) in the loop, --rounds runs per mode')
     parser.add_argument('--baseline', metavar='DIR', help='also run the servo node of the checkout in DIR (e.g. '
                         '`git archive <commit> | tar -x -C DIR`), interleaved with the others: before vs after')
+    parser.add_argument('--shared-loop', action='store_true',
+                        help='one sim per round serving all partners in turn, --segment-s each '
+                        '(bench/shared_loop_sim.py), all partner processes alive for the whole run: disturbances '
+                        'fall on every partner alike, not on one run')
+    parser.add_argument('--segment-s', type=float, default=1.0, metavar='S',
+                        help='--shared-loop: how long each partner is served in turn (s, default %(default)s)')
+    parser.add_argument('--segment-skip-ms', type=float, default=0.0, metavar='MS',
+                        help='--shared-loop: states of the first MS of each segment are not counted '
+                        '(default %(default)s)')
     parser.add_argument('--max-steal-us', type=float, default=MAX_STEAL_US, metavar='US',
                         help='the acceptance block also gives the ratios over the rounds whose every run had at most '
                         'this much host steal time per cycle (us, all CPUs; default %(default)s)')
@@ -689,6 +876,7 @@ def main() -> int:
         runs, meta = load_runs(args.from_runs)
         args.seconds, args.algorithm, args.load_hogs, args.baseline = meta['seconds'], meta['algorithm'], 0, meta['baseline']
         args.echo_busy_us = meta['echo_busy_us']
+        args.shared_loop, args.segment_s = bool(meta['shared_loop']), meta['shared_loop']   # (nan: files differ)
         print(f'runs of {", ".join(str(p) for p in args.from_runs)} (load: {meta["load"]})')
         if meta['left_out']:
             print('not in every file, left out: ' + ', '.join(' '.join(k) for k in meta['left_out']))
@@ -713,6 +901,12 @@ def main() -> int:
         parser.error('--transports ros: rclpy does not import (source ROS 2 first, e.g. bash tools/with_ros2.sh ...)')
     if not have_ros:
         print('(rclpy does not import here: dds columns only; run through tools/with_ros2.sh for the rclpy columns)')
+    if args.shared_loop and (args.breakdown or args.baseline or any(p not in SHARED_PARTNERS for p in partners)
+                             or not 0.01 <= args.segment_s <= args.seconds or not 0 <= args.segment_skip_ms < 1e3 * args.segment_s
+                             or args.seconds * len(partners) > SHARED_MAX_SECONDS):
+        parser.error(f'--shared-loop serves {", ".join(SHARED_PARTNERS)} (no --breakdown, no --baseline), with '
+                     '0.01 <= --segment-s <= --seconds, 0 <= --segment-skip-ms < the segment and --seconds x the '
+                     f'number of partners <= {SHARED_MAX_SECONDS:g} s (what the sim keeps of one run at 1 kHz)')
     if args.save_runs and args.breakdown:
         parser.error('--save-runs keeps the loop runs, not the --breakdown profiles')
     if args.dds_config and not args.dds_config.is_file():
@@ -819,6 +1013,19 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
              for partner in partners[r % len(partners):] + partners[:r % len(partners)] for tr in transports]
     runs: dict = {}
     notes: set = set()
+    if args.shared_loop:
+        order = [(mode, partners[r % len(partners):] + partners[:r % len(partners)], tr)
+                 for r in range(args.rounds) for mode in modes for tr in transports]
+        for i, (mode, served, tr) in enumerate(order):
+            with SoftirqPriority() if mode == 'rt_softirq' else contextlib.nullcontext() as softirq:
+                split = run_shared_loop(served, mode, tr, args, f'[{i + 1}/{len(order)}]')
+            if softirq is not None and softirq.note:
+                notes.add(softirq.note)
+            for partner in partners:
+                raw = split[partner]
+                notes |= raw.pop('notes')
+                runs.setdefault((mode, partner, tr), []).append(raw)
+        order = []
     for i, key in enumerate(order):
         with SoftirqPriority() if key[0] == 'rt_softirq' else contextlib.nullcontext() as softirq:
             raw = run_loop(key[1], key[0], key[2], args, f'[{i + 1}/{len(order)}]')
@@ -832,6 +1039,7 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
     load += f', load average {os.getloadavg()[0]:.2f} at the end'
     if args.save_runs and not args.breakdown:
         save_runs(args.save_runs, runs, {'seconds': args.seconds, 'algorithm': args.algorithm, 'load': load,
+                                         'shared_loop': args.segment_s if args.shared_loop else None,
                                          'echo_busy_us': args.echo_busy_us,
                                          'baseline': str(args.baseline) if args.baseline else None})
         print(f'runs saved: {args.save_runs} (print again, or pool with other saved runs: --from-runs FILE [FILE ...])')
@@ -860,7 +1068,8 @@ def report(args: argparse.Namespace, runs: dict, modes: list, partners: list, tr
           f'rmw_cyclonedds_cpp); servo = cartesian_stiffness_servo '
           f'({args.algorithm}), echo = bench/loop_echo_node.py (answers at once, no control law: the floor of '
           f'this machine + 2 DDS hops + Python message handling); {rounds} interleaved runs x '
-          f'{args.seconds:.0f} s per column')
+          f'{args.seconds:.0f} s per column' + (f' (--shared-loop: each round one sim serving every column in turn, '
+                                                f'{args.segment_s:g} s segments)' if args.shared_loop else ''))
     if notes:
         print('NOT APPLIED: ' + '; '.join(sorted(notes)))
     rows = [('command latency p50 (ms)', 'p50', None, '{:.3f}'), ('command latency p99 (ms)', 'p99', GOAL_P99_MS, '{:.3f}'),

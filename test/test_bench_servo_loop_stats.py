@@ -129,3 +129,97 @@ def test_rounds_with_host_steal_are_left_out_whole():
     # rounds 1 and 4: servo (2 + 1) / 2000 against the floor (1 + 1 + 2 + 2) / 4000
     assert 'servo/floor missed 1.00,' in lines[1]
     assert loop.undisturbed_rounds([[run(1, 10)], [run(2, 10)]], 3.0) is None    # runs saved without steal
+
+
+MS = 1_000_000           # ns
+T0 = 1_700_000_000 * 1_000_000_000       # a wall-clock origin (ns)
+
+
+def shared_record() -> dict:
+    """A made-up latency file of bench/shared_loop_sim.py: two partners, segments of 100 ms (0, 1, 0, 1),
+    a state every ms, each answered 0.3 ms later by the partner it went to, except the ones placed below."""
+    states = T0 + np.arange(400) * MS
+    answers = {int(s): int(s) + 3 * MS // 10 for s in states}
+    answers[T0 + 50 * MS] = T0 + 50 * MS + 15 * MS // 10       # partner 0: answered 1.5 ms late -> missed
+    answers[T0 + 99 * MS] = T0 + 99 * MS + 12 * MS // 10       # partner 0's last state before the switch: missed
+    del answers[T0 + 150 * MS]                                  # partner 1: never answered; 151's answer is too late
+    answers[T0 + 170 * MS] = T0 + 170 * MS + 9 * MS // 10      # partner 1: 0.9 ms, in time
+    del answers[T0 + 250 * MS]                                  # partner 0: never answered -> missed
+    answers[T0 + 300 * MS] = T0 + 300 * MS + 5 * MS            # partner 1: 5 ms, but in the skipped first 2 ms
+    source = np.array(sorted(answers), dtype=np.int64)
+    arrival = np.array([answers[s] for s in source], dtype=np.int64)
+    return {'published_ns': states, 'latency_ns': arrival - source, 'latency_source_ns': source,
+            'segment_start_ns': T0 + np.array([0, 100, 200, 300]) * MS, 'segment_partner': np.array([0, 1, 0, 1]),
+            'partners': np.array(['echo', 'servo']), 'deadline_ns': MS, 'capacity': 200_000, 'overruns': 0,
+            'stale_steps': 0, 'stale_checked': 400, 'late_ticks': 0, 'ticks': 400, 'idle_commands': np.array([0, 7])}
+
+
+def test_a_shared_run_is_split_among_its_partners_by_segment():
+    split = loop.split_shared_run(shared_record(), (T0, T0 + 390 * MS), 2 * MS)
+    echo, servo = split['echo'], split['servo']
+    # served: echo 0-99 and 200-299 ms; servo 100-199 and 300-389 (the window ends 1 ms after 389)
+    assert echo['served'] == 200 and servo['served'] == 190
+    # counted: less the first 2 ms of each segment
+    assert echo['checked'] == 196 and servo['checked'] == 186
+    assert echo['missed'] == 3 and sorted(echo['missed_stamps_ns'] - T0) == [50 * MS, 99 * MS, 250 * MS]
+    assert servo['missed'] == 1 and list(servo['missed_stamps_ns'] - T0) == [150 * MS]
+    # latency samples go with the partner whose counted state they answer
+    assert echo['latency_ns'].size == 195 and servo['latency_ns'].size == 185
+    assert sorted(echo['latency_ns'])[-2:] == [12 * MS // 10, 15 * MS // 10]
+    assert max(servo['latency_ns']) == 9 * MS // 10
+    assert echo['idle_commands'] == 0 and servo['idle_commands'] == 7
+    # without the skip the 5 ms answer of state 300 counts
+    assert loop.split_shared_run(shared_record(), (T0, T0 + 390 * MS), 0)['servo']['missed'] == 2
+
+
+def test_a_shared_run_that_filled_the_sims_buffers_is_refused():
+    record = shared_record()
+    record['capacity'] = 400
+    with pytest.raises(SystemExit, match='first 400 stamps'):
+        loop.split_shared_run(record, (T0, T0 + 390 * MS), 0)
+    del record['segment_partner']
+    with pytest.raises(SystemExit, match="no 'segment_partner'"):
+        loop.split_shared_run(record, (T0, T0 + 390 * MS), 0)
+
+
+def test_the_shared_sim_serves_each_partner_as_often_after_each_neighbour():
+    import shared_loop_sim
+    for count in (2, 3, 4):
+        order = [shared_loop_sim.partner_of_segment(s, count) for s in range(12 * count)]
+        assert all(order.count(k) == 12 for k in range(count))
+        pairs = list(zip(order, order[1:] + order[:1]))       # (the schedule repeats after 2 rounds)
+        assert all(a != b for a, b in pairs)                  # a switch at every segment
+        for k in range(count):
+            after = [a for a, b in pairs if b == k]
+            assert after.count((k - 1) % count) == after.count((k + 1) % count) > 0
+    assert [shared_loop_sim.partner_of_segment(s, 3) for s in range(6)] == [0, 1, 2, 0, 2, 1]
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_shared_loop_serves_the_echo_and_the_servo_in_turn_on_dds():
+    """Real processes on one DDS domain: bench/shared_loop_sim.py serving the echo and the servo in
+    turn (0.25 s each). Each gets its share of the states and answers them; what a partner sends
+    while it is not served is dropped: the servo here keeps its default 50 ms stale_timeout, so its
+    watchdog commands the fallback while it waits (what the bench's own SHARED_STALE_TIMEOUT_S avoids)."""
+    import argparse
+    args = argparse.Namespace(seconds=1.5, segment_s=0.25, segment_skip_ms=0.0, dds_config=None,
+                              algorithm='jacobian_transpose', servo_param=['stale_timeout:=0.05'],
+                              echo_busy_us=(0.0, 0.0))
+    try:
+        split = loop.run_shared_loop(['echo', 'servo'], 'normal', 'dds', args, '[test]')
+    finally:
+        for proc in loop.LOOP_CHILDREN:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    echo, servo = split['echo'], split['servo']
+    total = echo['served'] + servo['served']
+    assert total > 2000                                   # ~3 s of 1 kHz states in the window
+    assert 0.4 < echo['served'] / total < 0.6             # 12 segments of 0.25 s, half each
+    for figures in (echo, servo):
+        # most states answered in time even on a busy CI machine, with latency samples of their own
+        assert figures['missed'] < 0.5 * figures['checked'] and figures['latency_ns'].size > 0.5 * figures['checked']
+        assert 0 < np.median(figures['latency_ns']) < MS
+        assert figures['cpu_us'] > 0 and np.isfinite(figures['steal_us'])
+    assert echo['idle_commands'] == 0 and servo['idle_commands'] > 10     # 200 Hz while it waits

@@ -36,8 +36,9 @@ hops missed the 1-ms deadline. Separately counted: **stale steps** = publication
 command answering the previous state had not arrived yet (the physics ran on an older command);
 these also include the sim's own timer jitter (a late tick is followed by an early one on the
 1 ms grid, leaving the servo no time), counted as **late ticks** (> 1.5 tick periods after the last).
-Summaries go to /diagnostics; ``latency_file`` (if set) receives the counters and all latency
-samples (ns) as an ``.npz`` archive at shutdown.
+Summaries go to /diagnostics; ``latency_file`` (if set) receives the counters, all latency
+samples with the state stamps they answer and the stamps of the counted and of the missed states
+(ns) as an ``.npz`` archive at shutdown (:meth:`TorqueArmSimNode.latency_record`).
 """
 
 import collections
@@ -218,8 +219,11 @@ class TorqueArmSimNode:
         self._first_counted_ns = 0
         self._last_problem = ''
         self._latency = np.zeros(LATENCY_CAPACITY, dtype=np.int64)
+        self._latency_source = np.zeros(LATENCY_CAPACITY, dtype=np.int64)   # the state stamp each sample answers (ns)
         self._missed_stamps = np.zeros(LATENCY_CAPACITY, dtype=np.int64)   # stamps of missed states (ns)
+        self._published_stamps = np.zeros(LATENCY_CAPACITY, dtype=np.int64)   # stamps of counted states (ns)
         self._n_latency = 0
+        self._n_counted = 0
         self._last_published_ns = 0
         self._answered_ns = 0
         self._msg = JointState(name=list(self.joints), position=[0.0] * n, velocity=[0.0] * n, effort=[0.0] * n)
@@ -283,6 +287,7 @@ class TorqueArmSimNode:
             self._answered_ns = max(self._answered_ns, source)
             if self._n_latency < LATENCY_CAPACITY:
                 self._latency[self._n_latency] = now_ns - source
+                self._latency_source[self._n_latency] = source
                 self._n_latency += 1
             pending = self._pending
             while pending and pending[0] <= source:     # this command answers these states (or newer)
@@ -371,6 +376,9 @@ class TorqueArmSimNode:
         self._last_published_ns = ns
         if counting:
             pending.append(ns)
+            if self._n_counted < LATENCY_CAPACITY:
+                self._published_stamps[self._n_counted] = ns
+                self._n_counted += 1
             if not self._first_counted_ns:
                 self._first_counted_ns = ns
         self.published += 1
@@ -416,18 +424,29 @@ class TorqueArmSimNode:
         self.diag_pub.publish(single_status_array(self.t.now_msg(), self.t.fully_qualified_name.lstrip('/'),
                                                level, message, values, hardware_id=self.sim.robot.name))
 
+    def latency_record(self) -> dict:
+        """The counters and samples that :meth:`close` writes (arrays of ns): ``latency_ns`` with the
+        state stamp each sample answers (``latency_source_ns``), the stamps of the counted states
+        (``published_ns``) and of the missed ones (``missed_stamps_ns``); each array keeps its first
+        LATENCY_CAPACITY entries."""
+        return dict(latency_ns=self._latency[:self._n_latency].copy(),
+                    latency_source_ns=self._latency_source[:self._n_latency].copy(),
+                    published_ns=self._published_stamps[:self._n_counted].copy(), missed=self.missed,
+                    missed_stamps_ns=self._missed_stamps[:min(self.missed, LATENCY_CAPACITY)].copy(),
+                    checked=self.checked, overruns=self.overruns, stale_steps=self.stale_steps,
+                    stale_checked=self.stale_checked, late_ticks=self.late_ticks, ticks=self.ticks,
+                    deadline_ns=self._deadline_ns, first_counted_ns=self._first_counted_ns,
+                    capacity=LATENCY_CAPACITY)
+
     def close(self) -> None:
-        """Write the counters and latency samples (ns) to ``latency_file`` (.npz) atomically, if asked."""
+        """Write :meth:`latency_record` to ``latency_file`` (.npz) atomically, if asked."""
         if not self.latency_file:
             return
+        record = self.latency_record()
 
         def write(tmp: str) -> None:
             with open(tmp, 'wb') as fh:
-                np.savez(fh, latency_ns=self._latency[:self._n_latency].copy(), missed=self.missed,
-                         missed_stamps_ns=self._missed_stamps[:min(self.missed, LATENCY_CAPACITY)].copy(),
-                         checked=self.checked, overruns=self.overruns, stale_steps=self.stale_steps,
-                         stale_checked=self.stale_checked, late_ticks=self.late_ticks, ticks=self.ticks,
-                         deadline_ns=self._deadline_ns, first_counted_ns=self._first_counted_ns)
+                np.savez(fh, **record)
         atomic_output(os.path.abspath(self.latency_file), write)
 
 
