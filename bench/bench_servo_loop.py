@@ -73,8 +73,8 @@ run of one sim (bench/shared_loop_sim.py) serving every column in turn for ``--s
 /<column>/effort_controller/commands), all of them alive for the whole run: a burst of host steal or of
 another process's work then falls on every column alike instead of on the run it happened to hit.
 The states of a segment count for the column served (``--segment-skip-ms``: less its first MS); CPU
-and wake-ups per cycle are each process's over the window per state it was served, steal is the
-run's. The servo there runs with stale_timeout SHARED_STALE_TIMEOUT_S, so that its watchdog does not
+and wake-ups per cycle are each process's over the window per state it was served; steal, ksoftirqd,
+UDP drops and the sim's own figures (its CPU, stale steps, late ticks, overruns) are the run's. The servo there runs with stale_timeout SHARED_STALE_TIMEOUT_S, so that its watchdog does not
 command the fallback at 200 Hz while it waits (its cycle only compares a stamp's age with it: the same
 work whatever the value).
 
@@ -547,16 +547,20 @@ def run_shared_loop(partners: list, mode: str, transport: str, args: argparse.Na
     if alive():
         t0, w0_ns = time.monotonic(), time.time_ns()
         c0 = {n: cpu_ns(p.pid) for n, p in procs.items()}
+        m0 = {n: main_thread_cpu_ns(p.pid) for n, p in procs.items()}
         x0 = {n: context_switches(p.pid) for n, p in procs.items()}
-        st0 = steal_ns()
+        k0, u0, st0 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
         end = t0 + total
         while time.monotonic() < end and alive():
             time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-        st1 = steal_ns()
+        k1, u1, st1 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
         window = (w0_ns, time.time_ns())
         cpu = {'cpu_ns': {n: cpu_ns(p.pid) - c0[n] for n, p in procs.items()},
+               'main_ns': {n: main_thread_cpu_ns(p.pid) - m0[n] for n, p in procs.items()},
                'wakeups': {n: context_switches(p.pid) - x0[n] for n, p in procs.items()},
-               'steal_ns': st1 - st0 if min(st0, st1) >= 0 else float('nan')}
+               'steal_ns': st1 - st0 if min(st0, st1) >= 0 else float('nan'),
+               'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
+               'ksoftirqd_ns': k1[0] - k0[0], 'ksoftirqd_runs': k1[1] - k0[1]}
     errors, notes = stop_nodes([(name, procs[name], logs[name]) for name in names])   # the sim first
     if errors or window is None or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written (a node stopped before the window)')
@@ -565,16 +569,14 @@ def run_shared_loop(partners: list, mode: str, transport: str, args: argparse.Na
     shutil.rmtree(out_dir, ignore_errors=True)
     split = split_shared_run(record, window, args.segment_skip_ms * 1_000_000)
     cycles = sum(split[p]['served'] for p in partners)
-    for partner in partners:
+    for partner in partners:            # a process's figures per state it was served; the machine's per state
         r = split[partner]
-        served = max(r['served'], 1)
-        r['cpu_us'] = cpu['cpu_ns'][partner] / served * 1e-3
-        r['main_cpu_us'] = float('nan')         # (the thread's CPU is read per run, not per segment)
-        r['wakeups'] = cpu['wakeups'][partner] / served
-        r['sim_cpu_us'] = cpu['cpu_ns']['sim'] / max(cycles, 1) * 1e-3
-        r['sim_wakeups'] = cpu['wakeups']['sim'] / max(cycles, 1)
-        r['steal_us'] = cpu['steal_ns'] / max(cycles, 1) * 1e-3
-        r['notes'] = notes
+        served, cycles = max(r['served'], 1), max(cycles, 1)
+        r.update(cpu_us=cpu['cpu_ns'][partner] / served * 1e-3, main_cpu_us=cpu['main_ns'][partner] / served * 1e-3,
+                 wakeups=cpu['wakeups'][partner] / served, sim_cpu_us=cpu['cpu_ns']['sim'] / cycles * 1e-3,
+                 sim_wakeups=cpu['wakeups']['sim'] / cycles, steal_us=cpu['steal_ns'] / cycles * 1e-3,
+                 udp_drops=cpu['udp_drops'], ksoftirqd_us=cpu['ksoftirqd_ns'] / cycles * 1e-3,
+                 ksoftirqd_runs=cpu['ksoftirqd_runs'] / cycles * 1000.0, notes=notes)
     print(' ' + ', '.join(f'{p} {split[p]["checked"]} cycles {100.0 * split[p]["missed"] / max(split[p]["checked"], 1):.3f} %'
                           for p in partners) + ' missed', flush=True)
     return split
@@ -614,11 +616,13 @@ def split_shared_run(record: dict, window: tuple, skip_ns: int) -> dict:
         mine = (src_seg >= 0) & (owner[np.maximum(src_seg, 0)] == k)
         order = np.argsort(source[mine], kind='stable')
         src, arr = source[mine][order], arrival[mine][order]
-        first_answer = np.minimum.accumulate(arr[::-1])[::-1] if arr.size else arr   # earliest by source >= s
         counted = states[(served_by == k) & warm]
-        at = np.searchsorted(src, counted, side='left')
-        answered = np.where(at < src.size, first_answer[np.minimum(at, max(src.size - 1, 0))] if src.size else 0,
-                            np.iinfo(np.int64).max)
+        answered = np.full(counted.shape, np.iinfo(np.int64).max)     # the first answer's arrival (ns)
+        if src.size:
+            first_answer = np.minimum.accumulate(arr[::-1])[::-1]      # earliest arrival of a source >= src[i]
+            at = np.searchsorted(src, counted, side='left')
+            has = at < src.size
+            answered[has] = first_answer[at[has]]
         late = answered - counted > deadline
         counted_set = np.isin(src, counted)
         out[partner] = {'latency_ns': (arr - src)[counted_set], 'missed': int(late.sum()),

@@ -170,6 +170,14 @@ def test_a_shared_run_is_split_among_its_partners_by_segment():
     assert echo['idle_commands'] == 0 and servo['idle_commands'] == 7
     # without the skip the 5 ms answer of state 300 counts
     assert loop.split_shared_run(shared_record(), (T0, T0 + 390 * MS), 0)['servo']['missed'] == 2
+    # a partner that answered nothing missed every state it was served
+    record = shared_record()
+    segment = (record['latency_source_ns'] - T0) // (100 * MS)
+    keep = segment % 2 == 0
+    record['latency_ns'], record['latency_source_ns'] = record['latency_ns'][keep], record['latency_source_ns'][keep]
+    silent = loop.split_shared_run(record, (T0, T0 + 390 * MS), 2 * MS)
+    assert silent['servo']['missed'] == silent['servo']['checked'] == 186 and silent['servo']['latency_ns'].size == 0
+    assert silent['echo']['missed'] == 3
 
 
 def test_a_shared_run_that_filled_the_sims_buffers_is_refused():
