@@ -67,16 +67,18 @@ and not on its partners, and the runs with most of it missed most (a 30 s run wi
 per cycle missed 0.77 % against the same column's 0.11-0.30 % in quiet rounds). All rounds stay
 the acceptance statistic; the undisturbed rounds show what the servo's own code costs.
 
-``--shared-loop``: the columns interleaved second by second instead of run by run. Each round is one
-run of one sim (bench/shared_loop_sim.py) serving every column in turn for ``--segment-s`` (default
-1 s; columns 0 1 2, then 0 2 1, ...), each column's node on topics of its own (/<column>/joint_states,
-/<column>/effort_controller/commands), all of them alive for the whole run: a burst of host steal or of
-another process's work then falls on every column alike instead of on the run it happened to hit.
+``--shared-loop`` (the layout of the issue-13 figures since session 10, doc/servo_nodes.md): the
+columns interleaved second by second instead of run by run. Each round is one run of one sim
+(bench/shared_loop_sim.py) serving every column in turn for ``--segment-s`` (default 1 s; columns 0
+1 2, then 0 2 1, ...), each column's node on topics of its own (/<column>/joint_states,
+/<column>/effort_controller/commands), all of them alive for the whole run: a burst of host steal or
+of another process's work then falls on every column alike instead of on the run it happened to hit.
 The states of a segment count for the column served (``--segment-skip-ms``: less its first MS); CPU
 and wake-ups per cycle are each process's over the window per state it was served; steal, ksoftirqd,
-UDP drops and the sim's own figures (its CPU, stale steps, late ticks, overruns) are the run's. The servo there runs with stale_timeout SHARED_STALE_TIMEOUT_S, so that its watchdog does not
-command the fallback at 200 Hz while it waits (its cycle only compares a stamp's age with it: the same
-work whatever the value).
+UDP drops and the sim's own figures (its CPU, stale steps, late ticks, overruns) are the run's. The
+servo there runs with stale_timeout SHARED_STALE_TIMEOUT_S, so that its watchdog does not command
+the fallback at 200 Hz while it waits (its cycle only compares a stamp's age with it: the same work
+whatever the value).
 
 ``--breakdown``: instead, the servo node with stage timers (bench/servo_profile_node.py) in the
 loop, and where one cycle's time goes (receive+deserialise, mapping, kinematics, law,

@@ -12,12 +12,13 @@ partner alike, however they come in time, instead of on whichever partner's run 
     python bench/shared_loop_sim.py --transport dds --ros-args -p partners:="['echo','servo']" \\
         -p segment_s:=1.0 -p latency_file:=/tmp/lat.npz
 
-A partner's commands are applied while it is the one served, and afterwards only those that answer
-a state of its last segment that it had not answered yet (the late answer to its last state): a
-controller's watchdog repeating its last command while it waits is dropped, as is anything else it sends,
-and counted (``idle_commands``, per partner). ``latency_file`` also gets ``segment_start_ns`` (the wall time of
-each switch, ns) and ``segment_partner`` (the partner index from then on), with ``partners``: the
-bench attributes every state stamp, missed stamp and latency sample to its partner with them.
+A partner's commands are applied while it is the one served, and afterwards only those that answer a
+state of its last segment that it had not answered yet (the late answer to its last state): a
+controller's watchdog repeating its last command while it waits is dropped, as is anything else it
+sends, and counted (``idle_commands``, per partner). ``latency_file`` also gets ``segment_start_ns``
+(the wall time of each switch, ns) and ``segment_partner`` (the partner index from then on), with
+``partners``: the bench attributes every state stamp, missed stamp and latency sample to its partner
+with them.
 """
 
 import functools
