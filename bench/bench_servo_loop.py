@@ -412,6 +412,39 @@ def stop_nodes(nodes: list) -> tuple:
     return errors, notes
 
 
+def window_counters(procs: dict) -> dict:
+    """A snapshot of what the tables read over a run's window: each process's CPU time (all threads and
+    the main thread, ns) and thread wake-ups, and the machine's ksoftirqd (ns, runs), UDP receive drops
+    and steal time (ns; -1 where unreadable)."""
+    return {'cpu_ns': {n: cpu_ns(p.pid) for n, p in procs.items()},
+            'main_ns': {n: main_thread_cpu_ns(p.pid) for n, p in procs.items()},
+            'wakeups': {n: context_switches(p.pid) for n, p in procs.items()},
+            'ksoftirqd': ksoftirqd_schedstat(), 'udp_drops': udp_receive_drops(), 'steal_ns': steal_ns()}
+
+
+def measure_window(procs: dict, seconds: float) -> Optional[dict]:
+    """Wait ``seconds`` while every process of {name: Popen} runs; what :func:`window_counters` read grew
+    by over that window, with its wall time (``wall_s``) and wall-clock ends (``window_ns``: the sim's
+    stamps are wall-clock ns). None if a process had exited before the window began."""
+    def alive() -> bool:
+        return all(p.poll() is None for p in procs.values())
+    if not alive():
+        return None
+    t0, w0 = time.monotonic(), time.time_ns()
+    a = window_counters(procs)
+    end = t0 + seconds
+    while time.monotonic() < end and alive():
+        time.sleep(min(0.5, max(0.0, end - time.monotonic())))
+    b = window_counters(procs)
+    wall, w1 = time.monotonic() - t0, time.time_ns()
+
+    def grown(key: str) -> float:                       # (-1: unreadable at either end)
+        return b[key] - a[key] if min(a[key], b[key]) >= 0 else float('nan')
+    return {'wall_s': wall, 'window_ns': (w0, w1), 'steal_ns': grown('steal_ns'), 'udp_drops': grown('udp_drops'),
+            'ksoftirqd_ns': b['ksoftirqd'][0] - a['ksoftirqd'][0], 'ksoftirqd_runs': b['ksoftirqd'][1] - a['ksoftirqd'][1],
+            **{key: {n: b[key][n] - a[key][n] for n in procs} for key in ('cpu_ns', 'main_ns', 'wakeups')}}
+
+
 def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, progress: str) -> dict:
     """One closed loop (torque_arm_sim + ``partner``, both on ``transport``); the sim's latency counters."""
     sim_env, other_env = node_envs(mode, args)
@@ -444,25 +477,8 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
           f'{args.seconds:.0f} s ...', end='', flush=True)
 
     wait_started({'sim': sim, 'other': other}, logs)
-    cpu = {}
     time.sleep(2.5)                                          # discovery + the sim's 1 s warm-up
-    if sim.poll() is None and other.poll() is None:
-        t0, c0, s0, m0 = time.monotonic(), cpu_ns(other.pid), cpu_ns(sim.pid), main_thread_cpu_ns(other.pid)
-        w0, v0 = context_switches(other.pid), context_switches(sim.pid)
-        k0, u0, st0 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
-        end = t0 + args.seconds
-        while time.monotonic() < end and sim.poll() is None and other.poll() is None:
-            time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-        wall = time.monotonic() - t0
-        k1, u1, st1 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
-        cpu = {'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
-               'ksoftirqd_ns_per_s': (k1[0] - k0[0]) / wall, 'ksoftirqd_runs_per_s': (k1[1] - k0[1]) / wall,
-               'cpu_ns_per_s': (cpu_ns(other.pid) - c0) / wall, 'sim_cpu_ns_per_s': (cpu_ns(sim.pid) - s0) / wall,
-               'main_cpu_ns_per_s': (main_thread_cpu_ns(other.pid) - m0) / wall,
-               'steal_ns_per_s': (st1 - st0) / wall if min(st0, st1) >= 0 else float('nan'),
-               'wakeups_per_s': (context_switches(other.pid) - w0) / wall,
-               'sim_wakeups_per_s': (context_switches(sim.pid) - v0) / wall}
-    stop_ns = time.time_ns()            # the sim's stamps are wall-clock ns
+    window = measure_window({'sim': sim, 'other': other}, args.seconds)
     # the sim (which does the bookkeeping) stops first: stopping the servo first left the sim counting
     # ~100-250 unanswered states during the servo's shutdown, 1-2 % of a 10 s run
     errors, notes = stop_nodes([('sim', sim, logs['sim']), (partner, other, logs['other'])])
@@ -476,19 +492,16 @@ def run_loop(partner: str, mode: str, transport: str, args: argparse.Namespace, 
         with np.load(profile_file) as archive:
             raw['profile'] = dict(archive)
     shutil.rmtree(out_dir, ignore_errors=True)
-    if cpu and int(raw['checked']) and int(raw['first_counted_ns']):
+    if window and int(raw['checked']) and int(raw['first_counted_ns']):
         # CPU time per joint state the sim published (each one is a cycle of the partner): under
         # load the sim publishes fewer than 1000 per s, so per-second CPU would flatter the slower loop
-        rate = int(raw['checked']) / max((stop_ns - int(raw['first_counted_ns'])) * 1e-9, 1e-3)
-        raw['cpu_us'] = cpu['cpu_ns_per_s'] / rate * 1e-3
-        raw['sim_cpu_us'] = cpu['sim_cpu_ns_per_s'] / rate * 1e-3
-        raw['main_cpu_us'] = cpu['main_cpu_ns_per_s'] / rate * 1e-3
-        raw['steal_us'] = cpu['steal_ns_per_s'] / rate * 1e-3
-        raw['wakeups'] = cpu['wakeups_per_s'] / rate
-        raw['sim_wakeups'] = cpu['sim_wakeups_per_s'] / rate
-        raw['udp_drops'] = cpu['udp_drops']
-        raw['ksoftirqd_runs'] = cpu['ksoftirqd_runs_per_s'] / rate * 1000.0
-        raw['ksoftirqd_us'] = cpu['ksoftirqd_ns_per_s'] / rate * 1e-3
+        rate = int(raw['checked']) / max((window['window_ns'][1] - int(raw['first_counted_ns'])) * 1e-9, 1e-3)
+        cycles = rate * window['wall_s']                # the window's cycles at that rate
+        raw.update(cpu_us=window['cpu_ns']['other'] / cycles * 1e-3, sim_cpu_us=window['cpu_ns']['sim'] / cycles * 1e-3,
+                   main_cpu_us=window['main_ns']['other'] / cycles * 1e-3, steal_us=window['steal_ns'] / cycles * 1e-3,
+                   wakeups=window['wakeups']['other'] / cycles, sim_wakeups=window['wakeups']['sim'] / cycles,
+                   udp_drops=window['udp_drops'], ksoftirqd_runs=window['ksoftirqd_runs'] / cycles * 1000.0,
+                   ksoftirqd_us=window['ksoftirqd_ns'] / cycles * 1e-3)
     missed = 100.0 * int(raw['missed']) / max(int(raw['checked']), 1)
     print(f' {int(raw["checked"])} cycles, {missed:.3f} % missed', flush=True)
     raw['notes'] = notes
@@ -540,45 +553,26 @@ def run_shared_loop(partners: list, mode: str, transport: str, args: argparse.Na
     print(f'{progress} {mode:9s} shared {"+".join(partners)} {transport:3s}: domain {sim_env["ROS_DOMAIN_ID"]}, '
           f'start-up + 1 s warm-up + {total:.0f} s ({args.segment_s:g} s each in turn) ...', end='', flush=True)
 
-    def alive() -> bool:
-        return all(p.poll() is None for p in procs.values())
     wait_started(procs, logs)
     # discovery + warm-up; then a whole number of rotations (each partner once per K segments) from here
     time.sleep(2.5 + len(partners) * args.segment_s)
-    window = cpu = None
-    if alive():
-        t0, w0_ns = time.monotonic(), time.time_ns()
-        c0 = {n: cpu_ns(p.pid) for n, p in procs.items()}
-        m0 = {n: main_thread_cpu_ns(p.pid) for n, p in procs.items()}
-        x0 = {n: context_switches(p.pid) for n, p in procs.items()}
-        k0, u0, st0 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
-        end = t0 + total
-        while time.monotonic() < end and alive():
-            time.sleep(min(0.5, max(0.0, end - time.monotonic())))
-        k1, u1, st1 = ksoftirqd_schedstat(), udp_receive_drops(), steal_ns()
-        window = (w0_ns, time.time_ns())
-        cpu = {'cpu_ns': {n: cpu_ns(p.pid) - c0[n] for n, p in procs.items()},
-               'main_ns': {n: main_thread_cpu_ns(p.pid) - m0[n] for n, p in procs.items()},
-               'wakeups': {n: context_switches(p.pid) - x0[n] for n, p in procs.items()},
-               'steal_ns': st1 - st0 if min(st0, st1) >= 0 else float('nan'),
-               'udp_drops': u1 - u0 if min(u0, u1) >= 0 else float('nan'),
-               'ksoftirqd_ns': k1[0] - k0[0], 'ksoftirqd_runs': k1[1] - k0[1]}
+    window = measure_window(procs, total)
     errors, notes = stop_nodes([(name, procs[name], logs[name]) for name in names])   # the sim first
     if errors or window is None or not os.path.exists(lat_file):
         raise SystemExit('\n'.join(errors) or 'no latency file written (a node stopped before the window)')
     with np.load(lat_file) as archive:
         record = dict(archive)
     shutil.rmtree(out_dir, ignore_errors=True)
-    split = split_shared_run(record, window, args.segment_skip_ms * 1_000_000)
-    cycles = sum(split[p]['served'] for p in partners)
+    split = split_shared_run(record, window['window_ns'], args.segment_skip_ms * 1_000_000)
+    cycles = max(sum(split[p]['served'] for p in partners), 1)
     for partner in partners:            # a process's figures per state it was served; the machine's per state
         r = split[partner]
-        served, cycles = max(r['served'], 1), max(cycles, 1)
-        r.update(cpu_us=cpu['cpu_ns'][partner] / served * 1e-3, main_cpu_us=cpu['main_ns'][partner] / served * 1e-3,
-                 wakeups=cpu['wakeups'][partner] / served, sim_cpu_us=cpu['cpu_ns']['sim'] / cycles * 1e-3,
-                 sim_wakeups=cpu['wakeups']['sim'] / cycles, steal_us=cpu['steal_ns'] / cycles * 1e-3,
-                 udp_drops=cpu['udp_drops'], ksoftirqd_us=cpu['ksoftirqd_ns'] / cycles * 1e-3,
-                 ksoftirqd_runs=cpu['ksoftirqd_runs'] / cycles * 1000.0, notes=notes)
+        served = max(r['served'], 1)
+        r.update(cpu_us=window['cpu_ns'][partner] / served * 1e-3, main_cpu_us=window['main_ns'][partner] / served * 1e-3,
+                 wakeups=window['wakeups'][partner] / served, sim_cpu_us=window['cpu_ns']['sim'] / cycles * 1e-3,
+                 sim_wakeups=window['wakeups']['sim'] / cycles, steal_us=window['steal_ns'] / cycles * 1e-3,
+                 udp_drops=window['udp_drops'], ksoftirqd_us=window['ksoftirqd_ns'] / cycles * 1e-3,
+                 ksoftirqd_runs=window['ksoftirqd_runs'] / cycles * 1000.0, notes=notes)
     print(' ' + ', '.join(f'{p} {split[p]["checked"]} cycles {100.0 * split[p]["missed"] / max(split[p]["checked"], 1):.3f} %'
                           for p in partners) + ' missed', flush=True)
     return split
@@ -594,7 +588,7 @@ def split_shared_run(record: dict, window: tuple, skip_ns: int) -> dict:
         if key not in record:
             raise SystemExit(f'the shared sim\'s latency file has no {key!r}')
     capacity = int(record['capacity'])
-    if max(record['published_ns'].size, record['latency_ns'].size, record['segment_start_ns'].size) >= capacity:
+    if max(record['published_ns'].size, record['latency_ns'].size) >= capacity:
         raise SystemExit(f'the shared sim kept only its first {capacity} stamps: a shorter run (--seconds) is needed')
     partners = [str(p) for p in record['partners']]
     deadline = int(record['deadline_ns'])
@@ -1015,30 +1009,23 @@ def run_bench(args: argparse.Namespace, modes: list, partners: list, transports:
     """The interleaved runs, then the tables of :func:`report` (and ``--save-runs``)."""
     # each round starts the partners one place further on (echo servo echo2, servo echo2 echo, ...): a
     # fixed order gave one place a bias under process churn (echo2/echo 2.30x, 8 rounds x 10 s)
-    order = [(mode, partner, tr) for r in range(args.rounds) for mode in modes
-             for partner in partners[r % len(partners):] + partners[:r % len(partners)] for tr in transports]
+    def rotated(r: int) -> list:
+        return partners[r % len(partners):] + partners[:r % len(partners)]
+    # --shared-loop: one run per round, mode and transport serves every partner; else one run per partner
+    order = [(mode, served, tr) for r in range(args.rounds) for mode in modes
+             for served in ([rotated(r)] if args.shared_loop else [[p] for p in rotated(r)]) for tr in transports]
     runs: dict = {}
     notes: set = set()
-    if args.shared_loop:
-        order = [(mode, partners[r % len(partners):] + partners[:r % len(partners)], tr)
-                 for r in range(args.rounds) for mode in modes for tr in transports]
-        for i, (mode, served, tr) in enumerate(order):
-            with SoftirqPriority() if mode == 'rt_softirq' else contextlib.nullcontext() as softirq:
-                split = run_shared_loop(served, mode, tr, args, f'[{i + 1}/{len(order)}]')
-            if softirq is not None and softirq.note:
-                notes.add(softirq.note)
-            for partner in partners:
-                raw = split[partner]
-                notes |= raw.pop('notes')
-                runs.setdefault((mode, partner, tr), []).append(raw)
-        order = []
-    for i, key in enumerate(order):
-        with SoftirqPriority() if key[0] == 'rt_softirq' else contextlib.nullcontext() as softirq:
-            raw = run_loop(key[1], key[0], key[2], args, f'[{i + 1}/{len(order)}]')
+    for i, (mode, served, tr) in enumerate(order):
+        progress = f'[{i + 1}/{len(order)}]'
+        with SoftirqPriority() if mode == 'rt_softirq' else contextlib.nullcontext() as softirq:
+            measured = run_shared_loop(served, mode, tr, args, progress) if args.shared_loop \
+                else {served[0]: run_loop(served[0], mode, tr, args, progress)}
         if softirq is not None and softirq.note:
             notes.add(softirq.note)
-        notes |= raw.pop('notes')
-        runs.setdefault(key, []).append(raw)
+        for partner, raw in measured.items():
+            notes |= raw.pop('notes')
+            runs.setdefault((mode, partner, tr), []).append(raw)
     load = (f'{args.load_hogs} busy loops (--load-hogs)' if args.load_hogs else '') + \
         (' + ' if args.load_hogs and args.load_churn else '') + ('pytest churn (--load-churn)' if args.load_churn else '')
     load = load or 'no load of the bench\'s own'

@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from vsa_cubebot_control.errors import InputError  # noqa: E402
 from vsa_cubebot_control.nodes._effort_commands import command_source_stamp_ns  # noqa: E402
-from vsa_cubebot_control.nodes.torque_arm_sim import LATENCY_CAPACITY, TorqueArmSimNode  # noqa: E402
+from vsa_cubebot_control.nodes.torque_arm_sim import TorqueArmSimNode  # noqa: E402
 from vsa_cubebot_control.topics import JOINT_STATES  # noqa: E402
 from vsa_cubebot_control.transport import QoS, Transport, run_node  # noqa: E402
 from vsa_cubebot_control.transport.messages import Float64MultiArray, JointState  # noqa: E402
@@ -66,9 +66,7 @@ class SharedLoopSimNode(TorqueArmSimNode):
         self._active = -1
         self._served_since = [0] * len(partners)       # wall ns: the start of each partner's last segment
         self._answered_by = [0] * len(partners)        # wall ns: the newest state stamp each one answered
-        self._switch_ns = np.zeros(LATENCY_CAPACITY, dtype=np.int64)
-        self._switch_partner = np.zeros(LATENCY_CAPACITY, dtype=np.int64)
-        self._n_switches = 0
+        self._switches: list = []                      # (wall ns, partner index) of each switch: ~1 per segment_s
         self.idle_commands = [0] * len(partners)
 
     def _publish_state(self, tau: np.ndarray) -> None:
@@ -80,9 +78,7 @@ class SharedLoopSimNode(TorqueArmSimNode):
             self._active = k
             self._served_since[k] = now
             self.state_pub = self._pubs[k]
-            if self._n_switches < LATENCY_CAPACITY:
-                self._switch_ns[self._n_switches], self._switch_partner[self._n_switches] = now, k
-                self._n_switches += 1
+            self._switches.append((now, k))
         super()._publish_state(tau)
 
     def _on_partner_command(self, k: int, msg: Float64MultiArray) -> None:
@@ -95,8 +91,8 @@ class SharedLoopSimNode(TorqueArmSimNode):
 
     def latency_record(self) -> dict:
         record = super().latency_record()
-        record.update(segment_start_ns=self._switch_ns[:self._n_switches].copy(),
-                      segment_partner=self._switch_partner[:self._n_switches].copy(),
+        switches = np.array(self._switches, dtype=np.int64).reshape(-1, 2)
+        record.update(segment_start_ns=switches[:, 0], segment_partner=switches[:, 1],
                       partners=np.array(self.partners), idle_commands=np.array(self.idle_commands))
         return record
 
